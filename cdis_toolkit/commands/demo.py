@@ -18,7 +18,6 @@ from typing import Any
 import click
 
 from cdis_toolkit.commands.evaluate import format_result
-from cdis_toolkit.commands.segment import segment
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.evaluation import EvaluationResult, SceneInput, evaluate, get_protocol
 from cdis_toolkit.predictions import NPZ_NAME, read_prediction_npz
@@ -26,6 +25,7 @@ from cdis_toolkit.registry import get_registry
 from cdis_toolkit.render import preview_image, write_png
 from cdis_toolkit.report import write_report
 from cdis_toolkit.scene import Scene, read_scene
+from cdis_toolkit.segmentation import SegmentConfig, resolve_params, segment_scene_dir
 
 MASKS, SUPERPOINTS, PROTOCOL, PARAMS = "rgbd-graph", "felzenszwalb", "scannet200", "paper"
 NOISE = 1
@@ -113,8 +113,9 @@ def demo(ctx: click.Context, out: Path, preset_name: str, seed: int) -> None:
         # the caches beside it (masks, segs.json) belong to another scene.
         if pred_dir.exists():
             shutil.rmtree(pred_dir)
-        ctx.invoke(segment, scene_dir=scene_dir, masks_name=MASKS,
-                   superpoints_name=SUPERPOINTS, out=pred_dir, preset_name=PARAMS, preview=False)
+        config = SegmentConfig(masks=MASKS, superpoints=SUPERPOINTS, preset=PARAMS,
+                               params=resolve_params(PARAMS, ()), preview=False)
+        segment_scene_dir(scene_dir, pred_dir, config)
         return read_prediction_npz(pred_dir / NPZ_NAME)[1]
 
     prediction = steps.run(f"cdis segment {scene_dir} --masks {MASKS} --superpoints "

@@ -1,0 +1,76 @@
+"""Progress of a long step: a bar on a terminal, timestamped log lines otherwise.
+
+Without a terminal (CI, cluster logs, a pipe) a bar would print nothing until the end, so
+:class:`Progress` writes plain lines instead: one when a stage starts, one at most every
+``interval`` seconds while it runs, and one when it ends. ``quiet`` prints nothing (batch
+workers report through their executor instead).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Literal
+
+import click
+
+Mode = Literal["auto", "bar", "log", "quiet"]
+
+__all__ = ["Mode", "Progress", "timestamp"]
+
+
+def timestamp() -> str:
+    """Local wall-clock time as ``HH:MM:SS``, the prefix of every log line."""
+    return time.strftime("%H:%M:%S")
+
+
+class Progress:
+    """Reports the stages of a run on standard error.
+
+    ``mode``: ``auto`` (a bar on a terminal, log lines otherwise), ``bar``, ``log`` or
+    ``quiet``. ``interval`` is the least time in seconds between two log lines of a stage.
+    """
+
+    def __init__(self, mode: Mode = "auto", interval: float = 5.0) -> None:
+        if mode == "auto":
+            mode = "bar" if sys.stderr.isatty() else "log"
+        self.mode: Mode = mode
+        self.interval = interval
+
+    def note(self, message: str) -> None:
+        """One line of information (not shown when quiet)."""
+        if self.mode == "bar":
+            click.echo(message, err=True)
+        elif self.mode == "log":
+            click.echo(f"{timestamp()} {message}", err=True)
+
+    @contextmanager
+    def stage(self, label: str, total: int) -> Iterator[Callable[[int], None]]:
+        """A stage of ``total`` steps; yields ``advance(n)``, to call as steps finish."""
+        if self.mode == "bar" and total > 1:
+            with click.progressbar(length=total, label=f"{label:<12}", file=sys.stderr) as bar:
+                yield bar.update
+            return
+        if self.mode != "log":
+            yield lambda n: None
+            return
+        yield from self._logged(label, total)
+
+    def _logged(self, label: str, total: int) -> Iterator[Callable[[int], None]]:
+        started = last = time.monotonic()
+        done = 0
+        click.echo(f"{timestamp()} {label}: 0/{total}", err=True)
+
+        def advance(n: int) -> None:
+            nonlocal done, last
+            done += n
+            now = time.monotonic()
+            if now - last >= self.interval and done < total:
+                last = now
+                click.echo(f"{timestamp()} {label}: {done}/{total}", err=True)
+
+        yield advance
+        click.echo(f"{timestamp()} {label}: {done}/{total} in {time.monotonic() - started:.1f} s",
+                   err=True)
