@@ -14,13 +14,12 @@ interrupted run resumes where it stopped.
 from __future__ import annotations
 
 import json
-import sys
-from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+import os
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-import click
 import cv2
 import numpy as np
 
@@ -28,6 +27,7 @@ from cdis_toolkit.atomic import atomic_path, write_text
 from cdis_toolkit.errors import InputError, PluginError
 from cdis_toolkit.hookspecs import FrameContext, MaskProvider
 from cdis_toolkit.jsonfile import read_json
+from cdis_toolkit.progress import Progress
 from cdis_toolkit.scene import Frame, Scene
 
 SCORES_FILE = "scores.json"
@@ -179,63 +179,87 @@ def write_scores(path: str | Path, scores: Mapping[str, Sequence[float]],
 # The cache
 
 
-def frame_context(scene: Scene, frame: Frame) -> FrameContext:
+def wants(provider: Any, what: str) -> bool:
+    """Whether ``provider`` reads the frame's ``color`` or ``depth`` (True unless it sets
+    ``needs_color = False`` / ``needs_depth = False``, as label maps read from disk do)."""
+    return bool(getattr(provider, f"needs_{what}", True))
+
+
+def frame_context(scene: Scene, frame: Frame, with_depth: bool = True) -> FrameContext:
     """What a provider may know about ``frame`` beyond its colour image (depth included)."""
     return FrameContext(frame_id=frame.id, color_intrinsics=scene.color_intrinsics,
-                        depth=frame.depth(), depth_intrinsics=scene.depth_intrinsics,
-                        scene_root=scene.root)
+                        depth=frame.depth() if with_depth else None,
+                        depth_intrinsics=scene.depth_intrinsics, scene_root=scene.root)
 
 
-@contextmanager
-def _progress(frames: list[Frame], show: bool) -> Iterator[Any]:
-    if show and sys.stderr.isatty():
-        with click.progressbar(frames, label="masks", file=sys.stderr,
-                               item_show_func=lambda f: f.id if f is not None else None) as bar:
-            yield bar
-    else:
-        yield frames
+def _blank_color(shape: tuple[int, int]) -> np.ndarray:
+    """A read-only black image of ``shape`` that costs no memory, for providers that do not
+    look at colour (they see only its size, that of ``color_intrinsics``)."""
+    return np.broadcast_to(np.zeros((1, 1, 3), np.uint8), (*shape, 3))
 
 
 def _predict(scene: Scene, frame: Frame, provider: MaskProvider) -> tuple[np.ndarray, np.ndarray]:
-    color = frame.color()
-    labels, scores = provider.predict(color, frame_context(scene, frame))
+    shape = (scene.color_intrinsics.height, scene.color_intrinsics.width)
+    color = frame.color() if wants(provider, "color") else _blank_color(shape)
+    context = frame_context(scene, frame, with_depth=wants(provider, "depth"))
+    labels, scores = provider.predict(color, context)
     owner = f"mask provider {type(provider).__name__} on frame {frame.id}"
     return check_label_map(labels, scores, color.shape[:2], owner)
 
 
+def _workers(provider: MaskProvider) -> int:
+    """Threads for a provider whose ``predict`` may run concurrently (``thread_safe``):
+    reading and decoding PNGs releases the GIL. One thread for every other provider."""
+    if not getattr(provider, "thread_safe", False):
+        return 1
+    return min(4, os.cpu_count() or 1)
+
+
+def _read_cached(png: Path, shape: tuple[int, int]) -> np.ndarray:
+    labels = read_label_map(png)
+    if labels.shape != shape:
+        raise InputError(f"cached label map is {labels.shape[1]}x{labels.shape[0]} "
+                         f"but the colour images are {shape[1]}x{shape[0]}; delete "
+                         f"the cache folder to recompute it", png)
+    return labels
+
+
 def load_or_compute_masks(scene: Scene, provider: MaskProvider, cache_dir: Path | None,
-                          progress: bool = False) -> list[np.ndarray]:
+                          progress: Progress | None = None) -> list[np.ndarray]:
     """One int32 label map per frame of ``scene.frames``, at the colour resolution.
 
     With a ``cache_dir``, frames whose ``<cache_dir>/<frame id>.png`` exists are read from
     it; the others are computed by ``provider`` and written there (PNG plus their scores
     in ``scores.json``), frame by frame, so an interrupted run resumes. Without one, every
-    frame is computed and nothing is written. ``progress`` shows a bar on a terminal.
+    frame is computed and nothing is written. ``progress`` reports the frames as they are
+    done. Frames are read on several threads where that is safe; the result is the same.
     """
     cache_dir = Path(cache_dir) if cache_dir is not None else None
     shape = (scene.color_intrinsics.height, scene.color_intrinsics.width)
     scores_path = cache_dir / SCORES_FILE if cache_dir is not None else None
     scores = read_scores(scores_path) if scores_path is not None else {}
     order = [frame.id for frame in scene.frames]
+
+    def one(frame: Frame) -> tuple[np.ndarray, np.ndarray | None]:
+        png = cache_dir / f"{frame.id}.png" if cache_dir is not None else None
+        if png is not None and png.is_file():
+            return _read_cached(png, shape), None
+        return _predict(scene, frame, provider)
+
     label_maps: list[np.ndarray] = []
-    with _progress(list(scene.frames), progress) as frames:
-        for frame in frames:
-            png = cache_dir / f"{frame.id}.png" if cache_dir is not None else None
-            if png is not None and png.is_file():
-                labels = read_label_map(png)
-                if labels.shape != shape:
-                    raise InputError(f"cached label map is {labels.shape[1]}x{labels.shape[0]} "
-                                     f"but the colour images are {shape[1]}x{shape[0]}; delete "
-                                     f"the cache folder to recompute it", png)
-                label_maps.append(labels)
-                continue
-            labels, frame_scores = _predict(scene, frame, provider)
-            if png is not None and scores_path is not None:
+    workers = _workers(provider)
+    progress = progress if progress is not None else Progress("quiet")
+    with ThreadPoolExecutor(workers) as pool, \
+            progress.stage("masks", len(scene.frames)) as advance:
+        results = pool.map(one, scene.frames) if workers > 1 else map(one, scene.frames)
+        for frame, (labels, frame_scores) in zip(scene.frames, results, strict=True):
+            if frame_scores is not None and cache_dir is not None and scores_path is not None:
                 # scores first: the PNG marks the frame as done
                 scores[frame.id] = frame_scores.tolist()
                 write_scores(scores_path, scores, order)
-                write_label_map(png, labels)
+                write_label_map(cache_dir / f"{frame.id}.png", labels)
             label_maps.append(labels)
+            advance(1)
     return label_maps
 
 

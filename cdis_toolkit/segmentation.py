@@ -15,9 +15,11 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import platform
 import time
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -180,10 +182,13 @@ def _label_maps(scene: Scene, provider: Any, cache_dir: Path | None, out: np.nda
 
 
 def _depths(scene: Scene, out: np.ndarray, progress: Progress) -> None:
+    """Fill ``out`` (float32 T x H x W metres) with the frames' depth maps, decoded on
+    several threads (PNG decoding releases the GIL)."""
     shape = out.shape[1:]
-    with progress.stage("depth", len(scene.frames)) as advance:
-        for index, frame in enumerate(scene.frames):
-            depth = frame.depth()
+    with ThreadPoolExecutor(min(4, os.cpu_count() or 1)) as pool, \
+            progress.stage("depth", len(scene.frames)) as advance:
+        for index, (frame, depth) in enumerate(
+                zip(scene.frames, pool.map(lambda f: f.depth(), scene.frames), strict=True)):
             if depth.shape != shape:
                 raise InputError(f"depth map of frame {frame.id} is {depth.shape[1]}x"
                                  f"{depth.shape[0]} but scene.json says {shape[1]}x{shape[0]}",

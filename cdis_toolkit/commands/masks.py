@@ -11,6 +11,7 @@ import numpy as np
 from cdis_toolkit.commands.common import create_plugin, option_flag
 from cdis_toolkit.masks import load_or_compute_masks, prepare_mask_cache
 from cdis_toolkit.options import split_pairs
+from cdis_toolkit.progress import Progress
 from cdis_toolkit.scene import read_scene
 
 
@@ -29,7 +30,7 @@ def masks(scene: Path, provider: str, options: tuple[str, ...], out: Path | None
     prepare_mask_cache(target, opened, provider, split_pairs(options))
     cached = sum((target / f"{frame.id}.png").is_file() for frame in opened.frames)
     start = time.perf_counter()
-    label_maps = load_or_compute_masks(opened, plugin, target, progress=True)
+    label_maps = load_or_compute_masks(opened, plugin, target, Progress("auto"))
     elapsed = time.perf_counter() - start
     computed = len(label_maps) - cached
     counts = [int(labels.max(initial=0)) for labels in label_maps]

@@ -30,7 +30,7 @@ import numpy as np
 
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.hookspecs import FrameContext, MaskProviderSpec, OptionSpec, hookimpl
-from cdis_toolkit.masks import SCORES_FILE, flatten_masks, read_scores
+from cdis_toolkit.masks import MAX_LABEL, SCORES_FILE, flatten_masks, read_scores
 from cdis_toolkit.scene import CdisWarning
 
 LAYOUTS = ("auto", "cdis", "official-cdis", "maskclustering", "sai3d", "npz")
@@ -71,7 +71,15 @@ def detect_layout(folder: Path) -> str:
 
 
 class PrecomputedProvider:
-    """Label maps read from a folder, one file per frame."""
+    """Label maps read from a folder, one file per frame.
+
+    It looks at neither the colour image (only its size) nor the depth, and may read several
+    frames at once.
+    """
+
+    needs_color = False
+    needs_depth = False
+    thread_safe = True
 
     def __init__(self, dir: Path | None = None, layout: str = "auto", missing: str = "error",
                  min_area: int = 0) -> None:
@@ -197,20 +205,26 @@ class PrecomputedProvider:
             raise InputError(f"no {self._resolved} mask for frame {context.frame_id} (use "
                              f"--option missing=skip to skip such frames)", folder / expected)
         labels, scores = self._read(path, context.frame_id)
-        labels = self._fit(labels, shape, path)
-        kept, original = _consecutive(labels)  # resizing may drop thin masks
+        if labels.shape == shape:
+            return labels, scores
+        kept, original = _consecutive(self._fit(labels, shape, path))  # may drop thin masks
         return kept, scores[original - 1] if len(original) else np.zeros(0, np.float32)
 
 
 def _consecutive(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Relabel ids >= 1 to 1..K in increasing order; also return the original id of each."""
-    ids = np.unique(raw)
+    raw = np.where(raw > 0, raw, 0)
+    top = int(raw.max(initial=0))
+    if top <= 4 * raw.size + MAX_LABEL:  # a histogram is much faster than sorting
+        ids = np.flatnonzero(np.bincount(raw.reshape(-1), minlength=top + 1))
+    else:
+        ids = np.unique(raw)
     ids = ids[ids > 0]
     if len(ids) == 0:
         return np.zeros(raw.shape, np.int32), ids.astype(np.int64)
     lookup = np.zeros(int(ids[-1]) + 1, np.int32)
     lookup[ids] = np.arange(1, len(ids) + 1, dtype=np.int32)
-    return lookup[np.where(raw > 0, raw, 0)], ids.astype(np.int64)
+    return lookup[raw], ids.astype(np.int64)
 
 
 OPTIONS = (
