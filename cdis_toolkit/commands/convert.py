@@ -5,23 +5,35 @@ adapter whose ``detect`` recognises it, or the name of an adapter that needs no 
 (``synthetic``). Output rule: when exactly one scene is converted (the adapter offers one,
 or one ``--scene`` is given) ``OUT`` is that scene's folder; otherwise each scene goes to
 ``OUT/<scene>``.
+
+Several scenes (a ``--scene-list`` file, or a source with several scenes): a scene whose
+folder already holds a scene is skipped unless ``--force``, a scene that fails is reported
+and the others go on, and the exit status is 2 if any failed. On a terminal a bar over the
+scenes is drawn on standard error; the per-scene lines go to standard output either way.
 """
 
 from __future__ import annotations
 
+import sys
+import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import click
 
+from cdis_toolkit.batch import convert_plan, run_batch
+from cdis_toolkit.batch.staging import describe_removed, remove_stale_beside
 from cdis_toolkit.commands.common import option_flag
+from cdis_toolkit.commands.executor_options import ExecutorChoice, executor_flags, report
 from cdis_toolkit.errors import CdisError, InputError, PluginError
 from cdis_toolkit.hookspecs import DatasetAdapterSpec
 from cdis_toolkit.options import did_you_mean, split_pairs
 from cdis_toolkit.registry import Registry, get_registry
+from cdis_toolkit.scene import CdisWarning
 
-SHORTHANDS = ("seed", "preset", "noise")
+SHORTHANDS = ("seed", "preset", "noise", "depth_source")
 """Flags that stand for ``--option NAME=VALUE`` of adapters that declare NAME."""
 
 
@@ -91,10 +103,11 @@ def apply_shorthands(spec: DatasetAdapterSpec, options: dict[str, str],
     for name, value in shorthands.items():
         if value is None:
             continue
+        flag = "--" + name.replace("_", "-")
         if spec.option(name) is None:
-            raise PluginError(f"--{name} is not an option of dataset adapter {spec.name!r}")
+            raise PluginError(f"{flag} is not an option of dataset adapter {spec.name!r}")
         if name in merged and merged[name] != str(value):
-            raise PluginError(f"--{name} {value} contradicts --option {name}={merged[name]}")
+            raise PluginError(f"{flag} {value} contradicts --option {name}={merged[name]}")
         merged[name] = str(value)
     return merged
 
@@ -111,6 +124,23 @@ def choose_scenes(available: Sequence[str], wanted: Sequence[str], source: str) 
             raise InputError(f"no scene {name!r}{did_you_mean(name, available)}; scenes: "
                              f"{known or 'none'}", source)
     return list(dict.fromkeys(wanted))
+
+
+def read_scene_list(path: Path) -> list[str]:
+    """Scene names of a list file, one per line (ScanNet's ``scannetv2_val.txt``); blank
+    lines and ``#`` comments are ignored, a name given twice counts once."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise InputError("scene list is not UTF-8 text", path) from None
+    names = [line.split("#", 1)[0].strip() for line in text.splitlines()]
+    names = [name for name in names if name]
+    if not names:
+        raise InputError("scene list names no scene", path)
+    for name in names:
+        if Path(name).name != name or name in (".", ".."):
+            raise InputError(f"scene list entry {name!r} is not a scene name", path)
+    return list(dict.fromkeys(names))
 
 
 def output_folders(out: Path, scenes: Sequence[str]) -> dict[str, Path]:
@@ -132,6 +162,108 @@ def check_target(folder: Path, force: bool = False) -> None:
         raise InputError("holds a scene already; --force replaces the whole folder", folder)
 
 
+def convert_scene(adapter: Any, path: Path | None, scene: str, folder: Path) -> str:
+    """Convert one scene; returns the line to print: where it went, plus what the adapter
+    warned about (skipped frames, missing annotations) in parentheses."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        written = adapter.convert(path, scene, folder)
+    notes = []
+    for warning in caught:
+        if issubclass(warning.category, CdisWarning):
+            notes.append(str(warning.message))
+        else:
+            warnings.showwarning(warning.message, warning.category, warning.filename,
+                                 warning.lineno)
+    return f"{scene} -> {written}" + (f" ({'; '.join(notes)})" if notes else "")
+
+
+def _is_terminal() -> bool:
+    return sys.stderr.isatty()
+
+
+class SceneProgress:
+    """A bar over the scenes on standard error when it is a terminal, nothing otherwise;
+    :meth:`echo` prints a line above the bar."""
+
+    WIDTH = 30
+
+    def __init__(self, total: int) -> None:
+        self.total, self.done, self.scene = total, 0, ""
+        self.enabled = _is_terminal()
+        self.started = time.monotonic()
+
+    def start(self, scene: str) -> None:
+        self.scene = scene
+        self._draw()
+
+    def advance(self) -> None:
+        self.done += 1
+        self._draw()
+
+    def echo(self, line: str, err: bool = False) -> None:
+        self._clear()
+        click.echo(line, err=err)
+        self._draw()
+
+    def close(self) -> None:
+        self._clear()
+
+    def _clear(self) -> None:
+        if self.enabled:
+            click.echo("\r\x1b[K", err=True, nl=False, color=True)
+
+    def _draw(self) -> None:
+        if not self.enabled:
+            return
+        filled = self.WIDTH * self.done // self.total
+        eta = ""
+        if 0 < self.done < self.total:
+            left = (time.monotonic() - self.started) / self.done * (self.total - self.done)
+            eta = f" eta {int(left // 60)}m{int(left % 60):02d}s"
+        current = f" {self.scene}" if self.done < self.total else ""
+        click.echo(f"\r\x1b[Kconvert [{'#' * filled}{'-' * (self.WIDTH - filled)}] "
+                   f"{self.done}/{self.total}{eta}{current}", err=True, nl=False, color=True)
+
+
+def _reason(exc: Exception) -> str:
+    if isinstance(exc, OSError) and not isinstance(exc, CdisError):
+        return f"{exc.filename}: {exc.strerror or exc}" if exc.filename else str(exc.strerror or exc)
+    return str(exc)
+
+
+def convert_many(adapter: Any, path: Path | None, targets: dict[str, Path],
+                 available: Sequence[str], force: bool) -> None:
+    """Convert every scene of ``targets``: existing scenes skipped unless ``force``, failures
+    reported and counted; raises :class:`CdisError` at the end if any scene failed."""
+    for folder in targets.values():
+        check_target(folder, force=True)  # a folder that holds no scene is never replaced
+    known = set(available)
+    failures = []
+    progress = SceneProgress(len(targets))
+    try:
+        for scene, folder in targets.items():
+            progress.start(scene)
+            if scene not in known:
+                progress.echo(f"cdis: error: scene {scene}: not found in the source"
+                              f"{did_you_mean(scene, available)}", err=True)
+                failures.append(scene)
+            elif (folder / "scene.json").is_file() and not force:
+                progress.echo(f"{scene} -> {folder} (exists, skipped; --force replaces it)")
+            else:
+                try:
+                    progress.echo(convert_scene(adapter, path, scene, folder))
+                except (CdisError, OSError) as exc:
+                    progress.echo(f"cdis: error: scene {scene}: {_reason(exc)}", err=True)
+                    failures.append(scene)
+            progress.advance()
+    finally:
+        progress.close()
+    if failures:
+        shown = ", ".join(failures[:20]) + (" ..." if len(failures) > 20 else "")
+        raise CdisError(f"{len(failures)} of {len(targets)} scenes failed: {shown}")
+
+
 @click.command("convert")
 @click.argument("source")
 @click.argument("out", type=click.Path(path_type=Path))
@@ -139,40 +271,58 @@ def check_target(folder: Path, force: bool = False) -> None:
               help="Dataset adapter to use (default: the one that recognises SOURCE).")
 @click.option("--scene", "scene_names", multiple=True, metavar="NAME",
               help="Convert only this scene (repeatable).")
+@click.option("--scene-list", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              metavar="FILE", help="Convert the scenes named in FILE, one per line (like "
+              "ScanNet's scannetv2_val.txt), each to OUT/<scene>.")
 @option_flag()
 @click.option("--seed", type=int, help="Shorthand for --option seed=S.")
 @click.option("--preset", help="Shorthand for --option preset=P.")
 @click.option("--noise", type=int, help="Shorthand for --option noise=N.")
+@click.option("--depth-source", metavar="SOURCE",
+              help="Shorthand for --option depth_source=SOURCE (sensor, mesh, ...).")
 @click.option("--force", is_flag=True,
-              help="Replace existing scene folders (with everything in them).")
+              help="Replace existing scene folders (with everything in them); without it, "
+              "several scenes skip those already converted.")
+@executor_flags("1: one scene after the other")
 def convert(source: str, out: Path, adapter_name: str | None, scene_names: tuple[str, ...],
-            options: tuple[str, ...], seed: int | None, preset: str | None,
-            noise: int | None, force: bool) -> None:
+            scene_list: Path | None, options: tuple[str, ...], seed: int | None,
+            preset: str | None, noise: int | None, depth_source: str | None,
+            force: bool, executor: str = "local", jobs: int | None = None,
+            scheduler: str | None = None, resources: tuple[str, ...] = ()) -> None:
     """Convert SOURCE (a dataset path, or a generator such as 'synthetic') to scene folders.
 
     OUT is the scene folder when one scene is converted, otherwise the folder that receives
-    one sub-folder per scene.
+    one sub-folder per scene. When several scenes are converted, those already in OUT are
+    skipped (unless --force) and a scene that fails does not stop the others; --jobs N or
+    --executor dask converts them in parallel (failures then in OUT/failures.json).
     """
     registry = get_registry()
     pairs = split_pairs(options)
     name, path = resolve_source(registry, source, adapter_name, pairs)
     spec = _spec(registry, name)
-    pairs = apply_shorthands(spec, pairs, {"seed": seed, "preset": preset, "noise": noise})
+    pairs = apply_shorthands(spec, pairs, {"seed": seed, "preset": preset, "noise": noise,
+                                           "depth_source": depth_source})
     adapter = registry.create("dataset", name, pairs)
-    scenes = choose_scenes(adapter.scenes(path), scene_names, source)
-    targets = output_folders(out, scenes)
-    for folder in targets.values():
+    available = adapter.scenes(path)
+    if scene_list is not None:
+        # a list names the scenes wanted; one missing from the source fails on its own
+        scenes = list(dict.fromkeys(read_scene_list(scene_list) + list(scene_names)))
+        targets = {scene: out / scene for scene in scenes}
+    else:
+        targets = output_folders(out, choose_scenes(available, scene_names, source))
+    removed = remove_stale_beside(targets.values())  # left by killed conversions
+    if removed:
+        warnings.warn(describe_removed(removed), CdisWarning, stacklevel=1)
+    if scene_list is None and len(targets) == 1:
+        scene, folder = next(iter(targets.items()))
         check_target(folder, force)
-    failures = []
-    for scene, folder in targets.items():
-        try:
-            written = adapter.convert(path, scene, folder)
-        except CdisError as exc:
-            if len(targets) == 1:
-                raise
-            click.echo(f"cdis: error: scene {scene}: {exc}", err=True)
-            failures.append(scene)
-            continue
-        click.echo(f"{scene} -> {written}")
-    if failures:
-        raise CdisError(f"{len(failures)} of {len(targets)} scenes failed: {', '.join(failures)}")
+        click.echo(convert_scene(adapter, path, scene, folder))
+        return
+    if executor == "dask" or (jobs or 1) > 1:
+        choice = ExecutorChoice(executor, jobs, scheduler, resources)
+        for folder in targets.values():
+            check_target(folder, force=True)  # a folder that holds no scene is never replaced
+        report(run_batch(convert_plan(name, pairs, source, path, targets, available, force, out),
+                         choice.factory()))
+        return
+    convert_many(adapter, path, targets, available, force)

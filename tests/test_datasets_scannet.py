@@ -1,0 +1,618 @@
+"""The ``scannet`` adapter: .sens streaming, exported frames, ScanNet200 GT, multi-scene convert.
+
+Every input is written here in its real format: ``.sens`` byte for byte by
+``tests/sens_writer.py``, the mesh as ScanNet's binary PLY (with alpha), ``segs.json``,
+the aggregation, and an excerpt of the label table with its real header columns.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import struct
+import zlib
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from cdis_datasets.scannet import ScanNetAdapter
+from cdis_datasets.scannet_gt import SegGroup, read_label_table, scannet200_gt
+from cdis_datasets.sens import SensReader, decode_color, decode_depth
+from cdis_superpoints.plugin import SegsJsonBackend
+from plyfile import PlyData, PlyElement
+
+from cdis_toolkit.cli import main
+from cdis_toolkit.commands import convert as convert_module
+from cdis_toolkit.evaluation.protocols import SCANNET200_CLASS_IDS
+from cdis_toolkit.hookspecs import SceneContext
+from cdis_toolkit.scene import read_scene
+from tests.sens_writer import SensFrame, SensHeaderSpec, intrinsic_matrix, write_sens
+
+REPO = Path(__file__).resolve().parents[1]
+
+# --------------------------------------------------------------------------------------------
+# The tiny scan, and what its conversion must give (computed by hand)
+
+COLOR_SIZE, DEPTH_SIZE = (16, 12), (8, 6)
+COLOR_K = intrinsic_matrix(20.0, 20.0, 7.5, 5.5)       # at 16x12
+DEPTH_K = intrinsic_matrix(10.0, 10.0, 3.5, 2.5)       # at 8x6
+NUM_FRAMES = 5
+INVALID = 2          # this frame's pose is -inf (lost tracking)
+GARBAGE = (1, 3)     # these frames' bytes are not JPEG/zlib: any decode of them fails
+COLORS = {0: (200, 100, 50), 2: (0, 0, 0), 4: (10, 220, 90)}
+
+# Mesh: vertices 0-3 a 20 m square at z = 2 facing the cameras, 4-7 a square behind them.
+VERTICES = np.array([[-10, -10, 2], [10, -10, 2], [10, 10, 2], [-10, 10, 2],
+                     [-1, -1, -5], [1, -1, -5], [1, 1, -5], [-1, 1, -5]], np.float32)
+FACES = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
+SEG_INDICES = [5, 5, 9, 9, 12, 12, 30, 77]
+SEG_GROUPS = [
+    {"id": 0, "objectId": 0, "segments": [5], "label": "chair"},
+    {"id": 1, "objectId": 1, "segments": [9, 12], "label": "table"},
+    {"id": 2, "objectId": 2, "segments": [12], "label": "counter top"},
+    {"id": 3, "objectId": 5, "segments": [30], "label": "mystery object"},
+]
+# chair -> id 2 (first of its two rows), table -> 4, "counter top" -> 12 (not a ScanNet200
+# id: void), "mystery object" is not in the table (void); segment 12 is in groups 1 and 2:
+# the later one wins; segment 77 is in no group. Value = label * 1000 + objectId + 1.
+EXPECTED_GT = [2001, 2001, 4002, 4002, 3, 3, 6, 0]
+
+TSV_HEADER = ["id", "raw_category", "category", "count", "nyu40id", "eigen13id", "nyuClass",
+              "nyu40class", "eigen13class", "ModelNet40", "ModelNet10", "ShapeNetCore55",
+              "synsetoffset", "wnsynsetid", "wnsynsetkey", "mpcat40", "mpcat40index"]
+TSV_ROWS = [
+    ["1", "wall", "wall", "8277", "1", "12", "wall", "wall", "Wall", "", "", "", "", "n04546855",
+     "wall.n.01", "wall", "1"],
+    ["2", "chair", "chair", "4646", "5", "4", "chair", "chair", "Chair", "chair", "chair",
+     "chair", "03001627", "n03001627", "chair.n.01", "chair", "3"],
+    ["4", "table", "table", "1170", "7", "5", "table", "table", "Table", "table", "table",
+     "table", "04379243", "n04379243", "table.n.02", "table", "5"],
+    ["12", "counter top", "counter", "10", "12", "6", "counter", "counter", "Counter", "", "",
+     "", "", "n03116530", "counter.n.01", "counter", "26"],
+    ["10", "chair", "office chair", "5", "5", "4", "chair", "chair", "Chair", "", "", "", "",
+     "n03001627", "chair.n.01", "chair", "3"],
+]
+
+
+def pose_of(index: int) -> np.ndarray:
+    """Frame ``index``'s camera-to-world pose: turned about the optical axis, moved in x-y."""
+    if index == INVALID:
+        return np.full((4, 4), -np.inf)
+    angle = 0.1 * index
+    pose = np.eye(4)
+    pose[:2, :2] = [[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]]
+    pose[:3, 3] = [0.1 * index, -0.05 * index, 0.0]
+    return pose
+
+
+def depth_of(index: int) -> np.ndarray:
+    """uint16 millimetres, different in every pixel, with a hole (0) in the corner."""
+    depth = (1000 + 100 * index + np.arange(48, dtype=np.uint16)).reshape(6, 8)
+    depth[0, 0] = 0
+    return depth.astype(np.uint16)
+
+
+def sens_frames() -> list[SensFrame]:
+    frames = []
+    for index in range(NUM_FRAMES):
+        color = np.zeros((12, 16, 3), np.uint8)
+        color[:] = COLORS.get(index, (0, 0, 0))
+        frame = SensFrame(color, depth_of(index), pose_of(index),
+                          timestamp_color=1000 * index, timestamp_depth=1000 * index + 7)
+        if index in GARBAGE:
+            frame.color_bytes, frame.depth_bytes = b"not a jpeg", b"not zlib"
+        frames.append(frame)
+    return frames
+
+
+def spec(version: int = 4) -> SensHeaderSpec:
+    return SensHeaderSpec(COLOR_SIZE, DEPTH_SIZE, COLOR_K, DEPTH_K, version=version)
+
+
+def write_scannet_ply(path: Path) -> None:
+    """The mesh as ScanNet ships it: binary, x y z float, red green blue alpha uchar."""
+    vertex = np.empty(len(VERTICES), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
+                                            ("red", "u1"), ("green", "u1"), ("blue", "u1"),
+                                            ("alpha", "u1")])
+    vertex["x"], vertex["y"], vertex["z"] = VERTICES.T
+    vertex["red"], vertex["green"], vertex["blue"], vertex["alpha"] = 120, 130, 140, 255
+    face = np.empty(len(FACES), dtype=[("vertex_indices", "i4", (3,))])
+    face["vertex_indices"] = FACES
+    PlyData([PlyElement.describe(vertex, "vertex"), PlyElement.describe(face, "face")],
+            text=False, byte_order="<").write(str(path))
+
+
+def write_annotations(folder: Path, name: str, groups: list[dict] | None = None) -> None:
+    write_scannet_ply(folder / f"{name}_vh_clean_2.ply")
+    (folder / f"{name}_vh_clean_2.0.010000.segs.json").write_text(json.dumps(
+        {"params": {"kThresh": "0.0001", "segMinVerts": "20"}, "sceneId": name,
+         "segIndices": SEG_INDICES}))
+    (folder / f"{name}.aggregation.json").write_text(json.dumps(
+        {"sceneId": f"scannet.{name}", "appId": "Aggregator.v2", "segGroups":
+         SEG_GROUPS if groups is None else groups,
+         "segmentsFile": f"scannet.{name}_vh_clean_2.0.010000.segs.json"}))
+    (folder / f"{name}.txt").write_text(
+        "axisAlignment = 1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\ncolorHeight = 12\ncolorWidth = 16\n"
+        "depthHeight = 6\ndepthWidth = 8\nnumColorFrames = 5\nsceneType = Office\n")
+
+
+def write_label_table(path: Path) -> Path:
+    path.write_text("\n".join("\t".join(row) for row in [TSV_HEADER, *TSV_ROWS]) + "\n")
+    return path
+
+
+def make_scan(scans: Path, name: str = "scene0001_00", version: int = 4) -> Path:
+    folder = scans / name
+    folder.mkdir(parents=True)
+    write_sens(folder / f"{name}.sens", spec(version), sens_frames(), NUM_FRAMES, imu_frames=2)
+    write_annotations(folder, name)
+    return folder
+
+
+@pytest.fixture
+def dataset(tmp_path: Path) -> tuple[Path, Path]:
+    """(scans folder with scene0001_00, label table outside it)."""
+    scans = tmp_path / "scannet" / "scans"
+    make_scan(scans)
+    labels = tmp_path / "labels"
+    labels.mkdir()
+    return scans, write_label_table(labels / "scannetv2-labels.combined.tsv")
+
+
+def run(*args: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    """Run ``cdis`` in-process; returns (exit status, stdout, stderr)."""
+    with pytest.raises(SystemExit) as exit_info:
+        main(list(args))
+    captured = capsys.readouterr()
+    return int(exit_info.value.code or 0), captured.out, captured.err
+
+
+def assert_one_line_error(status: int, stderr: str, *parts: str) -> None:
+    assert status == 2, stderr
+    assert len(stderr.strip().splitlines()) == 1 and "Traceback" not in stderr, stderr
+    for part in parts:
+        assert part in stderr, (part, stderr)
+
+
+def assert_nothing_written(out: Path) -> None:
+    assert not out.exists()
+    if out.parent.exists():  # no hidden temporary folder left beside the target
+        assert not [p.name for p in out.parent.iterdir() if p.name.startswith(".")]
+
+
+# --------------------------------------------------------------------------------------------
+# The .sens reader
+
+
+def test_reader_parses_header_and_records(tmp_path: Path) -> None:
+    path = tmp_path / "x.sens"
+    size = write_sens(path, spec(), sens_frames(), NUM_FRAMES, imu_frames=2)
+    assert size == path.stat().st_size
+    with SensReader(path) as sens:
+        header = sens.header
+        assert header.sensor_name == "StructureSensor"
+        assert (header.color_compression, header.depth_compression) == ("jpeg", "zlib_ushort")
+        assert (header.color_width, header.color_height) == COLOR_SIZE
+        assert (header.depth_width, header.depth_height) == DEPTH_SIZE
+        assert header.depth_shift == 1000.0 and header.num_frames == NUM_FRAMES
+        np.testing.assert_array_equal(header.intrinsic_color, COLOR_K)
+        np.testing.assert_array_equal(header.extrinsic_depth, np.eye(4))
+        k = header.color_intrinsics
+        assert (k.fx, k.fy, k.cx, k.cy, k.width, k.height) == (20, 20, 7.5, 5.5, 16, 12)
+        records = list(sens.records())
+    assert [r.index for r in records] == list(range(NUM_FRAMES))
+    assert [r.has_finite_pose for r in records] == [i != INVALID for i in range(NUM_FRAMES)]
+    assert [(r.timestamp_color, r.timestamp_depth) for r in records][3] == (3000, 3007)
+    np.testing.assert_array_equal(records[4].pose, pose_of(4).astype(np.float32))
+    assert records[1].color_size == len(b"not a jpeg")
+
+
+# --------------------------------------------------------------------------------------------
+# Converting a .sens scan
+
+
+def test_sens_scan_converts(dataset: tuple[Path, Path], tmp_path: Path,
+                            capsys: pytest.CaptureFixture[str]) -> None:
+    scans, labels = dataset
+    out = tmp_path / "out"
+    status, stdout, stderr = run("convert", str(scans / "scene0001_00"), str(out), "--option",
+                                 "stride=2", "--option", f"label_table={labels}", capsys=capsys)
+    assert status == 0, stderr
+    # frames 0, 2, 4 are at stride 2; 2 has no pose; 1 and 3 (garbage bytes) are never decoded
+    assert stdout.strip() == (f"scene0001_00 -> {out} (skipped 1 of 3 frames at stride 2 "
+                              "whose pose is not finite)")
+    scene = read_scene(out)
+    assert scene.name == "scene0001_00" and [f.id for f in scene.frames] == ["0", "4"]
+    # colour resized to the depth size, intrinsics scaled by 8/16 and 6/12
+    k, dk = scene.color_intrinsics, scene.depth_intrinsics
+    assert (k.fx, k.fy, k.cx, k.cy, k.width, k.height) == (10, 10, 3.75, 2.75, 8, 6)
+    assert (dk.fx, dk.fy, dk.cx, dk.cy, dk.width, dk.height) == (10, 10, 3.5, 2.5, 8, 6)
+    assert scene.depth_scale == 1000.0
+    for frame in scene.frames:
+        index = int(frame.id)
+        np.testing.assert_array_equal(frame.pose, pose_of(index).astype(np.float32))
+        np.testing.assert_array_equal(frame.depth(), depth_of(index) / np.float32(1000))
+        assert frame.depth()[0, 0] == 0
+        color = frame.color()
+        assert color.shape == (6, 8, 3)
+        assert np.abs(color.astype(int) - COLORS[index]).max() <= 3
+    gt = scene.ground_truth()
+    assert gt is not None and gt.tolist() == EXPECTED_GT
+    mesh = scene.mesh()
+    np.testing.assert_array_equal(mesh.vertices, VERTICES)
+    np.testing.assert_array_equal(mesh.faces, FACES)
+    # the shipped segments are the segsjson backend's default file
+    segments = SegsJsonBackend().compute(mesh, SceneContext(scene.name, out))
+    assert segments.tolist() == [0, 0, 1, 1, 2, 2, 3, 4]
+    source = json.loads((out / "scene.json").read_text())["source"]
+    assert source["scene_type"] == "Office" and source["frames_without_pose"] == 1
+    assert source["ground_truth"]["label_table"] == str(labels.resolve())
+    # deterministic: the same inputs give the same bytes
+    again = tmp_path / "again"
+    status, _, _ = run("convert", str(scans / "scene0001_00"), str(again), "--option",
+                       "stride=2", "--option", f"label_table={labels}", capsys=capsys)
+    files = sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
+    assert status == 0 and files == sorted(p.relative_to(again) for p in again.rglob("*")
+                                           if p.is_file())
+    assert all((out / f).read_bytes() == (again / f).read_bytes() for f in files)
+
+
+def test_full_colour_and_mesh_depth(dataset: tuple[Path, Path], tmp_path: Path,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    scans, labels = dataset
+    out = tmp_path / "full"
+    status, _, stderr = run("convert", str(scans), str(out), "--option", "stride=4",
+                            "--option", "color_resolution=full", "--depth-source", "mesh",
+                            "--option", f"label_table={labels}", capsys=capsys)
+    assert status == 0, stderr
+    scene = read_scene(out)
+    k = scene.color_intrinsics
+    assert (k.fx, k.fy, k.cx, k.cy, k.width, k.height) == (20, 20, 7.5, 5.5, 16, 12)
+    assert scene.depth_intrinsics == k
+    for frame in scene.frames:  # frames 0 and 4
+        assert frame.color().shape == (12, 16, 3)
+        # the cameras turn about their optical axis and move in x-y: the plane z = 2 is
+        # 2 m deep in every pixel, also where the sensor depth had its hole
+        np.testing.assert_array_equal(frame.depth(), np.full((12, 16), 2.0, np.float32))
+
+
+def test_stride_one_decodes_every_frame(dataset: tuple[Path, Path], tmp_path: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    scans, labels = dataset
+    out = tmp_path / "all"
+    status, _, stderr = run("convert", str(scans), str(out), "--option", "stride=1",
+                            "--option", f"label_table={labels}", capsys=capsys)
+    assert_one_line_error(status, stderr, "scene0001_00.sens", "frame 1")
+    assert_nothing_written(out)
+
+
+# --------------------------------------------------------------------------------------------
+# Bad input: one line, exit 2, nothing written
+
+
+def test_truncated_sens(dataset: tuple[Path, Path], tmp_path: Path,
+                        capsys: pytest.CaptureFixture[str]) -> None:
+    scans, labels = dataset
+    sens = scans / "scene0001_00" / "scene0001_00.sens"
+    data = sens.read_bytes()
+    with SensReader(sens) as reader:
+        cut = [r for r in reader.records()][3].offset + 4  # inside frame 3, which stride skips
+    sens.write_bytes(data[:cut])
+    out = tmp_path / "out" / "scene"
+    status, _, stderr = run("convert", str(scans), str(out), "--option", "stride=2",
+                            "--option", f"label_table={labels}", capsys=capsys)
+    assert_one_line_error(status, stderr, str(sens), "truncated .sens file", "frame 3 of 5")
+    assert_nothing_written(out)
+    sens.write_bytes(data[:100])  # inside the header
+    status, _, stderr = run("convert", str(scans), str(out), "--option", "gt=false",
+                            capsys=capsys)
+    assert_one_line_error(status, stderr, "truncated .sens file")
+    assert_nothing_written(out)
+
+
+def test_sens_of_another_version(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    scans = tmp_path / "scans"
+    make_scan(scans, version=3)
+    write_label_table(tmp_path / "scannetv2-labels.combined.tsv")
+    out = tmp_path / "out"
+    status, _, stderr = run("convert", str(scans), str(out), capsys=capsys)
+    assert_one_line_error(status, stderr, ".sens file of version 3", "reads version 4")
+    assert_nothing_written(out)
+
+
+def test_missing_label_table_names_the_option(dataset: tuple[Path, Path], tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    scans, labels = dataset
+    out = tmp_path / "out"
+    status, _, stderr = run("convert", str(scans), str(out), capsys=capsys)
+    assert_one_line_error(status, stderr, "scannetv2-labels.combined.tsv",
+                          "--option label_table=PATH", "--option gt=false")
+    assert_nothing_written(out)
+    # both hints work
+    status, _, stderr = run("convert", str(scans), str(out), "--option", "gt=false",
+                            capsys=capsys)
+    assert status == 0, stderr
+    assert not (out / "gt.txt").exists() and (out / "segs.json").is_file()
+    status, _, stderr = run("convert", str(scans), str(out), "--force", "--option",
+                            f"label_table={labels}", capsys=capsys)
+    assert status == 0 and read_scene(out).ground_truth().tolist() == EXPECTED_GT
+    # a wrong path for it is one line too
+    status, _, stderr = run("convert", str(scans), str(tmp_path / "o2"), "--option",
+                            f"label_table={tmp_path / 'nope.tsv'}", capsys=capsys)
+    assert_one_line_error(status, stderr, "label table not found")
+
+
+def test_label_table_beside_the_scans_is_found(dataset: tuple[Path, Path], tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    scans, labels = dataset
+    shutil.copy(labels, scans.parent / labels.name)  # where ScanNet's download script puts it
+    status, _, stderr = run("convert", str(scans), str(tmp_path / "out"), capsys=capsys)
+    assert status == 0, stderr
+    assert read_scene(tmp_path / "out").ground_truth().tolist() == EXPECTED_GT
+
+
+def test_aggregation_naming_absent_segments(dataset: tuple[Path, Path], tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    scans, labels = dataset
+    groups = [*SEG_GROUPS, {"id": 4, "objectId": 4, "segments": [9, 99], "label": "table"}]
+    write_annotations(scans / "scene0001_00", "scene0001_00", groups)
+    out = tmp_path / "out"
+    status, _, stderr = run("convert", str(scans), str(out), "--option",
+                            f"label_table={labels}", capsys=capsys)
+    assert_one_line_error(status, stderr, "scene0001_00.aggregation.json", "objectId 4",
+                          "segments that segs.json does not have: 99")
+    assert_nothing_written(out)
+
+
+def test_vh_clean_aggregation_only_for_the_annotation_mesh(
+        dataset: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``<scene>_vh_clean.aggregation.json`` is read when it annotates the ``_vh_clean_2``
+    segments, and refused when it annotates the hi-res mesh's ``_vh_clean.segs.json``."""
+    scans, labels = dataset
+    folder = scans / "scene0001_00"
+    lo_res = folder / "scene0001_00.aggregation.json"
+    data = json.loads(lo_res.read_text())
+    lo_res.unlink()
+    alternative = folder / "scene0001_00_vh_clean.aggregation.json"
+    alternative.write_text(json.dumps(data))
+    status, _, stderr = run("convert", str(scans), str(tmp_path / "a"), "--option",
+                            f"label_table={labels}", capsys=capsys)
+    assert status == 0, stderr
+    assert read_scene(tmp_path / "a").ground_truth().tolist() == EXPECTED_GT
+    data["segmentsFile"] = "scannet.scene0001_00_vh_clean.segs.json"
+    alternative.write_text(json.dumps(data))
+    status, _, stderr = run("convert", str(scans), str(tmp_path / "b"), "--option",
+                            f"label_table={labels}", capsys=capsys)
+    assert_one_line_error(status, stderr, str(alternative), "annotates "
+                          "scannet.scene0001_00_vh_clean.segs.json, not "
+                          "scene0001_00_vh_clean_2.0.010000.segs.json")
+    assert_nothing_written(tmp_path / "b")
+
+
+# --------------------------------------------------------------------------------------------
+# Ground truth rules
+
+
+def test_gt_overlaps_go_to_the_later_group() -> None:
+    table = {"chair": 2, "table": 4, "counter top": 12}
+    groups = [SegGroup(g["objectId"], g["label"], tuple(g["segments"])) for g in SEG_GROUPS]
+    assert scannet200_gt(np.array(SEG_INDICES), groups, table).tolist() == EXPECTED_GT
+    # the same groups in the other order: the table (now later) wins segment 12
+    reordered = [groups[0], groups[2], groups[1], groups[3]]
+    assert scannet200_gt(np.array(SEG_INDICES), reordered, table).tolist() == [
+        2001, 2001, 4002, 4002, 4002, 4002, 6, 0]
+
+
+def test_label_table_first_row_wins(tmp_path: Path) -> None:
+    table = read_label_table(write_label_table(tmp_path / "labels.tsv"))
+    assert table == {"wall": 1, "chair": 2, "table": 4, "counter top": 12}
+    assert 12 not in SCANNET200_CLASS_IDS and {1, 2, 4} <= set(SCANNET200_CLASS_IDS)
+
+
+def test_shipped_scannet200_table_matches_the_protocol() -> None:
+    table = REPO / "datasets" / "scannet200" / "scannet200_classes.tsv"
+    lines = table.read_text().splitlines()
+    assert lines[0] == "id\tname"
+    rows = [line.split("\t") for line in lines[1:]]
+    assert tuple(int(row[0]) for row in rows) == SCANNET200_CLASS_IDS
+    assert [row[1] for row in rows][:4] == ["wall", "chair", "floor", "table"]
+    assert (table.parent / "LICENSE").is_file() and (table.parent / "PROVENANCE.md").is_file()
+    shared = REPO.parent / "shared" / "data" / "scannet200_classes.tsv"
+    if shared.is_file():
+        assert shared.read_text() == table.read_text()
+
+
+# --------------------------------------------------------------------------------------------
+# The exported layout (SensReader's color/ depth/ pose/ intrinsic/), read in place
+
+
+def make_export(root: Path, name: str) -> Path:
+    """Frames 0, 10, 20 exported with colour at 16x12 from a 32x24 original; frame 20 lost."""
+    folder = root / name
+    for sub in ("color", "depth", "pose", "intrinsic"):
+        (folder / sub).mkdir(parents=True)
+    for index in (0, 10, 20):
+        color = np.zeros((12, 16, 3), np.uint8)
+        color[:, :8] = (0, 0, 255)  # BGR red on the left half
+        cv2.imwrite(str(folder / "color" / f"{index}.jpg"), color)
+        cv2.imwrite(str(folder / "depth" / f"{index}.png"), depth_of(index % 7))
+        pose = pose_of(INVALID if index == 20 else index // 10)
+        np.savetxt(folder / "pose" / f"{index}.txt", pose, fmt="%f")
+    np.savetxt(folder / "intrinsic" / "intrinsic_color.txt",
+               intrinsic_matrix(40.0, 40.0, 15.5, 11.5), fmt="%f")
+    np.savetxt(folder / "intrinsic" / "intrinsic_depth.txt", DEPTH_K, fmt="%f")
+    np.savetxt(folder / "intrinsic" / "extrinsic_color.txt", np.eye(4), fmt="%f")
+    return folder
+
+
+def test_exported_frames_are_linked_not_copied(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    name = "scene0002_00"
+    export = make_export(tmp_path / "exports", name)
+    raw = tmp_path / "scans" / name
+    raw.mkdir(parents=True)
+    write_annotations(raw, name)
+    (raw / f"{name}.txt").write_text("colorWidth = 32\ncolorHeight = 24\ndepthWidth = 8\n"
+                                     "depthHeight = 6\nsceneType = Kitchen\n")
+    labels = write_label_table(tmp_path / "labels.tsv")
+    out = tmp_path / "out"
+    # the export has no mesh: the hint names the option that gives it
+    status, _, stderr = run("convert", str(export), str(out), capsys=capsys)
+    assert_one_line_error(status, stderr, f"{name}_vh_clean_2.ply", "--option scans=DIR")
+    assert_nothing_written(out)
+    status, stdout, stderr = run("convert", str(export), str(out), "--option",
+                                 f"scans={tmp_path / 'scans'}", "--option",
+                                 f"label_table={labels}", "--option", "color_resolution=full",
+                                 capsys=capsys)
+    assert status == 0, stderr
+    assert "skipped 1 of 3 frames at stride 10 whose pose is not finite" in stdout
+    scene = read_scene(out)
+    assert [f.id for f in scene.frames] == ["0", "10"]
+    # intrinsic_color.txt is for the 32x24 original (<scene>.txt): scaled to the 16x12 images
+    k = scene.color_intrinsics
+    assert (k.fx, k.fy, k.cx, k.cy, k.width, k.height) == (20, 20, 7.75, 5.75, 16, 12)
+    for folder, suffix in (("color", ".jpg"), ("depth", ".png"), ("pose", ".txt")):
+        link = out / folder / f"10{suffix}"
+        assert link.is_symlink() and link.resolve() == (export / folder / f"10{suffix}").resolve()
+    np.testing.assert_array_equal(scene.frames[1].depth(), depth_of(3) / np.float32(1000))
+    np.testing.assert_allclose(scene.frames[1].pose, pose_of(1), atol=1e-6)
+    assert scene.ground_truth().tolist() == EXPECTED_GT
+    assert (out / "segs.json").is_file() and not (out / "segs.json").is_symlink()
+    # by default the colour is resized to the depth size: new files, intrinsics scaled again
+    small = tmp_path / "small"
+    status, _, stderr = run("convert", str(export), str(small), "--option",
+                            f"scans={tmp_path / 'scans'}", "--option", "gt=false",
+                            capsys=capsys)
+    assert status == 0, stderr
+    scene = read_scene(small)
+    k = scene.color_intrinsics
+    assert (k.fx, k.fy, k.cx, k.cy, k.width, k.height) == (10, 10, 3.875, 2.875, 8, 6)
+    assert not (small / "color" / "0.jpg").is_symlink() and (small / "depth" / "0.png").is_symlink()
+    color = scene.frames[0].color()
+    assert color.shape == (6, 8, 3) and color[:, :3, 0].min() > 240 and color[:, 5:, 0].max() < 15
+
+
+def test_detection(dataset: tuple[Path, Path], tmp_path: Path) -> None:
+    scans, _ = dataset
+    adapter = ScanNetAdapter()
+    assert adapter.detect(scans) and adapter.detect(scans / "scene0001_00")
+    assert adapter.scenes(scans) == ["scene0001_00"]
+    assert adapter.scenes(scans / "scene0001_00") == ["scene0001_00"]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert not adapter.detect(empty) and adapter.scenes(empty) == []
+    export = make_export(tmp_path / "exports", "scene0002_00")
+    assert adapter.detect(export)
+    (export / "scene.json").write_text("{}")  # a cdis scene is read in place, not converted
+    assert not adapter.detect(export)
+
+
+# --------------------------------------------------------------------------------------------
+# Several scenes: a scene list, skipping converted scenes, --force, one broken scene
+
+
+def test_scene_list_skip_force_and_a_broken_scene(tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    scans = tmp_path / "scannet" / "scans"
+    for name in ("scene0001_00", "scene0003_00", "scene0004_00"):
+        make_scan(scans, name)
+    sens = scans / "scene0004_00" / "scene0004_00.sens"
+    sens.write_bytes(sens.read_bytes()[:-400])  # cut inside the last frame
+    write_label_table(scans.parent / "scannetv2-labels.combined.tsv")
+    listing = tmp_path / "scannetv2_val.txt"
+    listing.write_text("scene0001_00\nscene0004_00\n\nscene0003_00\nscene0009_00\n")
+    out = tmp_path / "out"
+    args = ("convert", str(scans), str(out), "--scene-list", str(listing), "--option", "stride=2")
+    status, stdout, stderr = run(*args, capsys=capsys)
+    assert status == 2
+    lines = stdout.splitlines()
+    assert [line.split(" -> ")[0] for line in lines] == ["scene0001_00", "scene0003_00"]
+    assert f"scene scene0004_00: {sens}: truncated .sens file" in stderr
+    assert "scene scene0009_00: not found in the source" in stderr
+    assert stderr.strip().splitlines()[-1] == ("cdis: error: 2 of 4 scenes failed: "
+                                               "scene0004_00, scene0009_00")
+    assert sorted(p.name for p in out.iterdir()) == ["scene0001_00", "scene0003_00"]
+    # again: the converted scenes are skipped, the broken one is tried (and fails) again
+    stamp = (out / "scene0001_00" / "scene.json").stat().st_mtime_ns
+    status, stdout, stderr = run(*args, capsys=capsys)
+    assert status == 2
+    assert stdout.splitlines()[0] == (f"scene0001_00 -> {out / 'scene0001_00'} (exists, "
+                                      "skipped; --force replaces it)")
+    assert (out / "scene0001_00" / "scene.json").stat().st_mtime_ns == stamp
+    # --force converts them again, with the new options
+    status, stdout, stderr = run(*args[:-1], "stride=4", "--force", capsys=capsys)
+    assert status == 2 and "skipped;" not in stdout
+    assert read_scene(out / "scene0003_00").source["frame_stride"] == 4
+    assert [f.id for f in read_scene(out / "scene0001_00").frames] == ["0", "4"]
+
+
+def test_folder_of_scans_with_a_bar_on_a_terminal(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    scans = tmp_path / "scans"
+    for name in ("scene0001_00", "scene0003_00"):
+        make_scan(scans, name)
+    monkeypatch.setattr(convert_module, "_is_terminal", lambda: True)
+    out = tmp_path / "out"
+    status, stdout, stderr = run("convert", str(scans), str(out), "--option", "gt=false",
+                                 capsys=capsys)
+    assert status == 0, stderr
+    assert [line.split(" -> ")[0] for line in stdout.splitlines()] == ["scene0001_00",
+                                                                       "scene0003_00"]
+    assert "convert [" in stderr and "] 2/2" in stderr and "scene0003_00" in stderr
+    assert stderr.endswith("\r\x1b[K")  # the bar is cleared at the end
+    assert "no ground truth" not in stdout and read_scene(out / "scene0003_00").ground_truth() is None
+
+
+def test_written_layout_is_the_cpp_one(tmp_path: Path) -> None:
+    """Field offsets of SensReader's C++ ``saveToFile``: version, name, four matrices, codes,
+    sizes, shift, count; then per frame the pose, timestamps, sizes and bytes."""
+    path = tmp_path / "x.sens"
+    write_sens(path, spec(), sens_frames()[:1], 1, imu_frames=1)
+    data = path.read_bytes()
+    name = b"StructureSensor"
+    assert struct.unpack_from("<IQ", data, 0) == (4, len(name)) and data[12:27] == name
+    matrices = 27
+    assert struct.unpack_from("<16f", data, matrices) == tuple(COLOR_K.reshape(16))
+    assert struct.unpack_from("<16f", data, matrices + 128) == tuple(DEPTH_K.reshape(16))
+    codes = matrices + 4 * 64
+    assert struct.unpack_from("<iiIIIIfQ", data, codes) == (2, 1, 16, 12, 8, 6, 1000.0, 1)
+    frame = codes + 36
+    assert struct.unpack_from("<16f", data, frame)[3] == 0.0  # frame 0 has no translation
+    stamps = struct.unpack_from("<QQQQ", data, frame + 64)
+    assert stamps[:2] == (0, 7)
+    color = data[frame + 96:frame + 96 + stamps[2]]
+    assert color[:2] == b"\xff\xd8"  # a JPEG
+    depth = data[frame + 96 + stamps[2]:frame + 96 + stamps[2] + stamps[3]]
+    assert np.array_equal(np.frombuffer(zlib.decompress(depth), "<u2").reshape(6, 8), depth_of(0))
+    imu = frame + 96 + stamps[2] + stamps[3]
+    assert struct.unpack_from("<Q", data, imu) == (1,) and len(data) == imu + 8 + 128
+
+
+@pytest.mark.parametrize(("color_kind", "depth_kind"), [("png", "raw_ushort"), ("raw", "zlib_ushort")])
+def test_other_compressions_decode_exactly(tmp_path: Path, color_kind: str, depth_kind: str) -> None:
+    rng = np.random.default_rng(0)
+    color = rng.integers(0, 256, (12, 16, 3), dtype=np.uint8)
+    header = spec()
+    header.color_compression, header.depth_compression = color_kind, depth_kind
+    path = tmp_path / "x.sens"
+    write_sens(path, header, [SensFrame(color, depth_of(1), np.eye(4))], 1)
+    with SensReader(path) as sens:
+        record = next(sens.records())
+        payload = sens.payload(record)
+        np.testing.assert_array_equal(decode_color(sens.header, payload.color, 0, path), color)
+        np.testing.assert_array_equal(decode_depth(sens.header, payload.depth, 0, path),
+                                      depth_of(1))
+
+
+def test_occi_depth_is_refused_in_one_line(tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    scans = tmp_path / "scans"
+    folder = make_scan(scans)
+    header = spec()
+    header.depth_compression = "occi_ushort"
+    write_sens(folder / "scene0001_00.sens", header, sens_frames(), NUM_FRAMES)
+    status, _, stderr = run("convert", str(scans), str(tmp_path / "out"), "--option",
+                            "gt=false", capsys=capsys)
+    assert_one_line_error(status, stderr, "depth compression 'occi_ushort' is not supported")
+    assert_nothing_written(tmp_path / "out")
