@@ -11,8 +11,8 @@ Viewpoints: :func:`auto_camera` places a camera above the scene looking down at 
 of its bounding box from a 3/4 angle (``view="auto"``) or straight down (``view="top"``),
 at the distance that fits every vertex into the picture. Back faces are culled, so the
 walls of a room whose insides face away from the camera and a ceiling seen from above
-vanish and the room is seen into. The world "up" axis is +z (ScanNet); pass ``up`` for
-other conventions.
+vanish and the room is seen into. The world "up" axis is +z (ScanNet) unless ``up`` says
+otherwise (:mod:`cdis_toolkit.up_axis` finds it from the poses or the mesh).
 
 Everything is deterministic: triangles are drawn in index order and a pixel goes to the
 nearest triangle, ties to the lower index.
@@ -41,6 +41,7 @@ __all__ = [
     "Raster",
     "auto_camera",
     "camera_from_eye",
+    "count_instances",
     "ground_truth_instances",
     "look_at",
     "matched_instance_ids",
@@ -380,19 +381,21 @@ def render_panels(mesh: Mesh, colors: Sequence[np.ndarray | None],
                   titles: Sequence[str] | None = None, camera: Camera | None = None,
                   width: int = 640, height: int = 480,
                   interpolate: Sequence[bool | None] | None = None, lighting: bool = True,
-                  cull_back_faces: bool = True, supersample: int = 2) -> np.ndarray:
+                  cull_back_faces: bool = True, supersample: int = 2,
+                  up: Vector = (0.0, 0.0, 1.0)) -> np.ndarray:
     """Several colourings of one mesh from one camera, side by side (uint8 RGB).
 
     ``colors`` holds one uint8 Nx3 array per panel (None = the mesh's own colours, blended
     across faces); ``titles``, when given, are written in a strip above the panels. Each
-    panel is ``width`` x ``height`` pixels (or the camera's resolution).
+    panel is ``width`` x ``height`` pixels (or the camera's resolution). Without ``camera``
+    the automatic view of :func:`auto_camera` for the world direction ``up`` is used.
     """
     if not colors:
         raise InputError("render_panels needs at least one colouring")
     if titles is not None and len(titles) != len(colors):
         raise InputError(f"{len(titles)} titles for {len(colors)} panels")
     if camera is None:
-        camera = auto_camera(mesh.vertices, width, height)
+        camera = auto_camera(mesh.vertices, width, height, up=up)
     factor = max(int(supersample), 1)
     raster = rasterize(mesh, camera.scaled(factor) if factor > 1 else camera, cull_back_faces,
                        point_radius=factor)
@@ -526,14 +529,18 @@ def preview_image(mesh: Mesh, instance_ids: np.ndarray | None = None,
                   ground_truth: np.ndarray | None = None,
                   instance_labels: Sequence[int] | np.ndarray | None = None,
                   camera: Camera | None = None, width: int = 640, height: int = 480,
-                  with_rgb: bool = True) -> np.ndarray:
+                  with_rgb: bool = True, min_vertices: int = 0,
+                  legend: bool = False, up: Vector = (0.0, 0.0, 1.0)) -> np.ndarray:
     """The standard picture of a scene: RGB mesh | ground truth | prediction, as available.
 
     ``instance_ids`` int per vertex (-1 = none), ``ground_truth`` ScanNet benchmark GT with
     ``instance_labels`` the labels that are instances (default: every non-zero label). With
     both, predictions take the colour of the GT instance they match (IoU > 0.5), so a
     correct instance looks the same in both panels. ``with_rgb`` adds the mesh's own colours
-    first. Each panel is ``width`` x ``height``; returns uint8 RGB.
+    first. The titles count instances as the evaluator does: those below ``min_vertices``
+    vertices are counted apart. ``legend`` adds a strip below saying what the colours mean.
+    Each panel is ``width`` x ``height``; returns uint8 RGB. ``up`` is the world direction
+    shown upwards when no ``camera`` is given (:func:`cdis_toolkit.up_axis.detect_up`).
     """
     colors: list[np.ndarray | None] = [None] if with_rgb else []
     titles = ["mesh"] if with_rgb else []
@@ -546,19 +553,64 @@ def preview_image(mesh: Mesh, instance_ids: np.ndarray | None = None,
                   else instance_labels)
         gt_ids = ground_truth_instances(ground_truth, labels)
         colors.append(instance_colors(gt_ids))
-        titles.append(f"ground truth ({int(gt_ids.max()) + 1} instances)")
+        titles.append(f"ground truth ({_count_text(gt_ids, min_vertices)})")
     if instance_ids is not None:
         ids = np.asarray(instance_ids, np.int64)
         if len(ids) != mesh.num_vertices:
             raise InputError(f"prediction has {len(ids)} vertices but the mesh has "
                              f"{mesh.num_vertices}")
-        count = len(np.unique(ids[ids >= 0]))
         shown = matched_instance_ids(ids, gt_ids) if gt_ids is not None else ids
         colors.append(instance_colors(shown))
-        titles.append(f"prediction ({count} instances)")
+        titles.append(f"prediction ({_count_text(ids, min_vertices)})")
     if not colors:
         raise InputError("nothing to draw: no colours, ground truth or prediction")
-    return render_panels(mesh, colors, titles, camera, width, height)
+    image = render_panels(mesh, colors, titles, camera, width, height, up=up)
+    if legend and len(colors) > 1:
+        image = _with_legend(image, _legend_lines(gt_ids is not None,
+                                                  instance_ids is not None, min_vertices))
+    return image
+
+
+def count_instances(ids: np.ndarray, min_vertices: int = 0) -> tuple[int, int]:
+    """(instances of at least ``min_vertices`` vertices, smaller ones) among per-vertex ids
+    (-1 = none): how ``cdis evaluate`` counts GT instances and predictions."""
+    ids = np.asarray(ids, np.int64)
+    sizes = np.bincount(ids[ids >= 0]) if (ids >= 0).any() else np.zeros(0, np.int64)
+    sizes = sizes[sizes > 0]
+    big = int(np.count_nonzero(sizes >= min_vertices))
+    return big, len(sizes) - big
+
+
+def _count_text(ids: np.ndarray, min_vertices: int) -> str:
+    big, small = count_instances(ids, min_vertices)
+    return f"{big} instances" + (f", +{small} below {min_vertices} vertices" if small else "")
+
+
+def _legend_lines(with_gt: bool, with_prediction: bool, min_vertices: int) -> list[str]:
+    lines = ["One colour per instance; grey: no instance"
+             + (" (unannotated, wall, floor and other void labels in the ground truth)"
+                if with_gt else "") + "."]
+    if with_gt and with_prediction:
+        lines.append("A predicted instance that matches a ground-truth one (IoU > 0.5) "
+                     "takes its colour.")
+    if min_vertices:
+        lines.append(f"Counts as in cdis evaluate: instances below {min_vertices} vertices "
+                     "are counted apart and ignored.")
+    return lines
+
+
+def _with_legend(image: np.ndarray, lines: Sequence[str]) -> np.ndarray:
+    """``image`` with a white strip below holding ``lines`` of small dark-grey text."""
+    scale = max(image.shape[1] / 2400.0, 0.35)
+    thickness = 1
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    (_, cap_h), baseline = cv2.getTextSize("Hgy", font, scale, thickness)
+    step = cap_h + baseline + 6
+    strip = np.full((step * len(lines) + 8, image.shape[1], 3), 255, np.uint8)
+    for row, line in enumerate(lines):
+        cv2.putText(strip, line, (8, 4 + cap_h + row * step), font, scale, (60, 60, 60),
+                    thickness, cv2.LINE_AA)
+    return np.concatenate([image, strip], axis=0)
 
 
 def write_png(path: str | Path, image: np.ndarray) -> Path:

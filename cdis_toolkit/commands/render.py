@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.evaluation import PROTOCOLS, get_protocol
 from cdis_toolkit.jsonfile import read_json_object
-from cdis_toolkit.predictions import NPZ_NAME, read_prediction_npz
-from cdis_toolkit.render import parse_view, preview_image, view_camera, write_png
-from cdis_toolkit.scene import Scene, read_scene
+
+if TYPE_CHECKING:
+    from cdis_toolkit.scene import Scene
 
 RUN_FILE = "run.json"
 
@@ -65,15 +65,26 @@ def _frames(scene: Scene) -> dict[str, Any]:
 @click.option("--protocol", type=click.Choice(sorted(PROTOCOLS)), default="scannet200",
               show_default=True,
               help="Which GT labels are instances; the others (wall, floor, ...) are grey.")
+@click.option("--up", "up_text", default="auto", show_default=True,
+              help="World direction drawn upwards: auto (from the camera poses, else the "
+                   "mesh's floor), an axis such as z or -y, or 'a,b,c'.")
 def render(source: Path, out: Path, with_gt: bool, scene_dir: Path | None, view: str,
-           width: int, height: int, protocol: str) -> None:
+           width: int, height: int, protocol: str, up_text: str = "auto") -> None:
     """Render a scene or a prediction to a PNG, without OpenGL.
 
     PREDICTION_OR_SCENE is a `cdis segment` output folder (prediction.npz; its scene comes
     from run.json or --scene), drawn coloured by instance, or a scene folder, drawn by its
     ground-truth instances if it has gt.txt, else in its own colours.
     """
+    import numpy as np
+
+    from cdis_toolkit.predictions import NPZ_NAME, read_prediction_npz
+    from cdis_toolkit.render import parse_view, preview_image, view_camera, write_png
+    from cdis_toolkit.scene import read_scene
+    from cdis_toolkit.up_axis import detect_up, parse_up
+
     parse_view(view)  # fail on a bad --view before reading anything
+    given_up = parse_up(up_text)
     prediction = None
     if (source / NPZ_NAME).is_file():
         _, prediction = read_prediction_npz(source / NPZ_NAME)
@@ -90,12 +101,16 @@ def render(source: Path, out: Path, with_gt: bool, scene_dir: Path | None, view:
     if prediction is not None and prediction.num_vertices != mesh.num_vertices:
         raise InputError(f"prediction has {prediction.num_vertices} vertices but the mesh of "
                          f"{scene_path} has {mesh.num_vertices}", source / NPZ_NAME)
-    camera = view_camera(view, mesh.vertices, width, height, _frames(scene))
-    labels = get_protocol(protocol).label_array
+    up = given_up if given_up is not None else detect_up(
+        mesh, np.stack([frame.pose for frame in scene.frames]) if scene.frames else None)
+    camera = view_camera(view, mesh.vertices, width, height, _frames(scene), up=up)
+    chosen = get_protocol(protocol)
+    labels, least = chosen.label_array, chosen.min_region_size
     if prediction is not None:
         image = preview_image(mesh, prediction.instance_ids, gt if with_gt else None, labels,
-                              camera, with_rgb=with_gt)
+                              camera, with_rgb=with_gt, min_vertices=least)
     else:
-        image = preview_image(mesh, None, gt, labels, camera, with_rgb=gt is None or with_gt)
+        image = preview_image(mesh, None, gt, labels, camera, with_rgb=gt is None or with_gt,
+                              min_vertices=least)
     write_png(out, image)
     click.echo(f"wrote {out} ({image.shape[1]}x{image.shape[0]})")

@@ -1,0 +1,304 @@
+"""Posed RGB-D frames found in a source folder, and their conversion to a ``cdis-scene/1``.
+
+The layout readers (RTAB-Map exports, TUM RGB-D, 7-Scenes, plain folders) each produce a
+:class:`FrameSource`: colour and depth image paths per frame with a camera-to-world pose
+(OpenCV axes, metres), the colour intrinsics, the depth scale, and how many frames were
+found and left out (and why). :func:`write_source` then reads every image once, checks it,
+writes the scene atomically, and fuses a mesh from the same frames by TSDF fusion when the
+source has none (:mod:`cdis_toolkit.fusion`).
+
+The options every such adapter shares (depth reading, frame stride, fusion) are declared
+here, so ``rtabmap`` and ``rgbd`` spell them the same way.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import click
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from cdis_toolkit.errors import InputError
+from cdis_toolkit.fusion import FusionParams, TsdfFusion
+from cdis_toolkit.hookspecs import OptionSpec
+from cdis_toolkit.mesh import read_ply
+from cdis_toolkit.scene import CdisWarning, Intrinsics, open_scene_writer
+
+__all__ = [
+    "FUSION_OPTIONS",
+    "DepthReading",
+    "FrameSource",
+    "SourceFrame",
+    "fusion_params",
+    "read_color_image",
+    "read_depth_image",
+    "reading_options",
+    "write_source",
+]
+
+
+@dataclass(frozen=True)
+class SourceFrame:
+    """One frame of a source: its id (the image name), image paths, float64 4x4
+    camera-to-world pose (OpenCV camera axes, metres)."""
+
+    id: str
+    color_path: Path
+    depth_path: Path
+    pose: np.ndarray
+
+
+@dataclass
+class FrameSource:
+    """The frames of one scene in a source, in capture order.
+
+    ``color_intrinsics`` describe the colour images (if their size differs from the images'
+    the camera is rescaled when the aspect ratio agrees); ``depth_intrinsics`` None means
+    the colour camera scaled to the depth images' size (registered depth, possibly smaller
+    by an integer factor). ``depth_scale`` is raw depth units per metre. ``found`` counts
+    the frames the source holds, ``skipped`` those left out, by reason.
+    """
+
+    name: str
+    root: Path
+    layout: str
+    frames: list[SourceFrame]
+    color_intrinsics: Intrinsics
+    depth_scale: float
+    found: int
+    skipped: dict[str, int] = field(default_factory=dict)
+    depth_intrinsics: Intrinsics | None = None
+    mesh_path: Path | None = None
+    details: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class DepthReading:
+    """How raw depth is read: ``invalid`` raw values become 0 (no measurement), and so do
+    readings outside [``depth_min``, ``depth_max``] metres (``depth_max`` 0 = no limit);
+    ``fill_holes`` > 0 gives each pixel without a reading the reading of the nearest pixel
+    with one, if that is at most so many pixels away (for depth forward-warped from a
+    lower-resolution sensor, which leaves a grid of one-pixel gaps); ``stride`` keeps every
+    stride-th frame."""
+
+    invalid: tuple[int, ...] = (0, 65535)
+    depth_min: float = 0.0
+    depth_max: float = 0.0
+    stride: int = 1
+    fill_holes: int = 0
+
+    @classmethod
+    def from_options(cls, invalid_depth: str, depth_min: float, depth_max: float,
+                     stride: int, fill_holes: int = 0) -> DepthReading:
+        try:
+            invalid = tuple(sorted({int(v) for v in invalid_depth.replace(";", ",").split(",")
+                                    if v.strip()}))
+        except ValueError:
+            raise InputError(f"option invalid_depth={invalid_depth!r} must be raw depth values "
+                             "separated by commas, e.g. --option invalid_depth=0,65535") from None
+        if any(not 0 <= v <= 65535 for v in invalid):
+            raise InputError(f"option invalid_depth={invalid_depth!r}: values are 0..65535")
+        if stride < 1:
+            raise InputError(f"option stride={stride} must be at least 1")
+        if depth_min < 0 or depth_max < 0 or (depth_max and depth_max <= depth_min):
+            raise InputError(f"depth range depth_min={depth_min} depth_max={depth_max} m is "
+                             "empty (depth_max 0 means no limit)")
+        if fill_holes < 0:
+            raise InputError(f"option fill_holes={fill_holes} must be 0 (off) or a number of "
+                             "pixels")
+        return cls(invalid, float(depth_min), float(depth_max), int(stride), int(fill_holes))
+
+    @classmethod
+    def from_adapter_options(cls, options: dict[str, Any]) -> DepthReading:
+        """From the options :func:`reading_options` declares."""
+        return cls.from_options(options["invalid_depth"], options["depth_min"],
+                                options["depth_max"], options["stride"], options["fill_holes"])
+
+
+def reading_options(depth_scale: float | None, depth_scale_help: str) -> tuple[OptionSpec, ...]:
+    """The depth-reading and stride options (see :class:`DepthReading`)."""
+    return (
+        OptionSpec("depth_scale", float, depth_scale, depth_scale_help),
+        OptionSpec("invalid_depth", str, "0,65535",
+                   "raw depth values that mean 'no measurement', comma separated"),
+        OptionSpec("depth_min", float, 0.0, "metres; nearer readings are dropped"),
+        OptionSpec("depth_max", float, 0.0, "metres; farther readings are dropped (0 = none)"),
+        OptionSpec("fill_holes", int, 0, "pixels: fill depth gaps from the nearest reading "
+                   "at most this far (0 = off)"),
+        OptionSpec("stride", int, 1, "keep every stride-th frame"),
+    )
+
+
+FUSION_OPTIONS = (
+    OptionSpec("fuse", bool, True, "fuse a mesh from the frames (TSDF) when the source has "
+               "none"),
+    OptionSpec("voxel_size", float, 0.02, "TSDF voxel size in metres"),
+    OptionSpec("truncation", float, None, "TSDF truncation in metres (unset: 4 voxels)"),
+    OptionSpec("fuse_depth_max", float, 4.0, "metres; farther depth is not fused"),
+    OptionSpec("fuse_stride", int, 1, "fuse every n-th written frame"),
+    OptionSpec("min_weight", float, None, "frames a voxel must be seen in to become surface "
+               "(unset: a fifth of the frames fused, 1 to 3)"),
+)
+
+
+def fusion_params(options: dict[str, Any]) -> FusionParams | None:
+    """The fusion parameters the ``FUSION_OPTIONS`` describe, None with ``fuse=false``."""
+    if not options.get("fuse", True):
+        return None
+    return FusionParams(voxel_size=float(options.get("voxel_size", 0.02)),
+                        truncation=options.get("truncation"),
+                        depth_max=float(options.get("fuse_depth_max", 4.0)),
+                        stride=int(options.get("fuse_stride", 1)),
+                        min_weight=options.get("min_weight"))
+
+
+# --------------------------------------------------------------------------------------------
+# Images
+
+
+def read_color_image(path: Path) -> np.ndarray:
+    """An 8-bit colour (or grey) image as uint8 HxWx3 RGB."""
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR) if path.is_file() else None
+    if image is None:
+        raise InputError("colour image is missing or unreadable", path)
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def read_depth_image(path: Path) -> np.ndarray:
+    """A raw depth image, which must be 16-bit single-channel (uint16 HxW)."""
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path.is_file() else None
+    if image is None:
+        raise InputError("depth image is missing or unreadable", path)
+    if image.dtype != np.uint16 or image.ndim != 2:
+        channels = 1 if image.ndim == 2 else image.shape[2]
+        raise InputError(f"depth image must be 16-bit single-channel, not {image.dtype} with "
+                         f"{channels} channel{'s' if channels > 1 else ''}", path)
+    return image
+
+
+def _fit(k: Intrinsics, width: int, height: int, what: str, path: Path) -> Intrinsics:
+    """``k`` for an image of ``width`` x ``height``: as is, or rescaled at the same aspect."""
+    if (k.width, k.height) == (width, height):
+        return k
+    if k.width * height != k.height * width:
+        raise InputError(f"{what} is {width}x{height} but the calibration is for "
+                         f"{k.width}x{k.height} (another aspect ratio)", path)
+    return k.scaled(width, height)
+
+
+def _mask_depth(raw: np.ndarray, scale: float, reading: DepthReading) -> np.ndarray:
+    out = raw.copy()
+    if reading.invalid:
+        out[np.isin(out, np.asarray(reading.invalid, np.uint16))] = 0
+    if reading.depth_min > 0:
+        out[out < reading.depth_min * scale] = 0
+    if reading.depth_max > 0:
+        out[out > reading.depth_max * scale] = 0
+    if reading.fill_holes > 0:
+        holes = out == 0
+        if holes.any() and not holes.all():
+            distance, (rows, cols) = ndimage.distance_transform_edt(holes, return_indices=True)
+            fill = holes & (distance <= reading.fill_holes)
+            out[fill] = out[rows[fill], cols[fill]]
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Writing a scene
+
+
+def _usable(source: FrameSource, reading: DepthReading) -> tuple[list[SourceFrame], dict[str, int]]:
+    skipped = dict(source.skipped)
+    finite = [frame for frame in source.frames if np.isfinite(frame.pose).all()]
+    if len(finite) < len(source.frames):
+        skipped["pose not finite"] = skipped.get("pose not finite", 0) + len(source.frames) - len(finite)
+    chosen = finite[::reading.stride]
+    if reading.stride > 1 and len(chosen) < len(finite):
+        skipped["stride"] = len(finite) - len(chosen)
+    if not chosen:
+        reasons = ", ".join(f"{count} {why}" for why, count in skipped.items()) or "none found"
+        raise InputError(f"no frame with a colour image, a depth image and a pose "
+                         f"({source.found} found; left out: {reasons})", source.root)
+    return chosen, skipped
+
+
+def _report_skipped(source: FrameSource, skipped: dict[str, int]) -> None:
+    # The stride is asked for; frames without a pose (or with a bad one) are worth a warning.
+    lost = {why: count for why, count in skipped.items() if why != "stride" and count}
+    if lost:
+        reasons = ", ".join(f"{count} {why}" for why, count in lost.items())
+        warnings.warn(f"{source.root}: skipped {sum(lost.values())} of {source.found} frames "
+                      f"({reasons})", CdisWarning, stacklevel=3)
+
+
+def write_source(source: FrameSource, out_dir: Path, reading: DepthReading,
+                 fusion: FusionParams | None, adapter: str) -> Path:
+    """Write ``source`` as a ``cdis-scene/1`` folder at ``out_dir`` (atomically).
+
+    The mesh is the source's own (``mesh_path``) when it has one, else fused from the
+    written frames when ``fusion`` is given, else absent. Frames left out are counted in a
+    :class:`~cdis_toolkit.scene.CdisWarning` and in ``scene.json``'s ``source``.
+    """
+    frames, skipped = _usable(source, reading)
+    first = frames[0]
+    color = read_color_image(first.color_path)
+    depth = read_depth_image(first.depth_path)
+    color_k = _fit(source.color_intrinsics, color.shape[1], color.shape[0], "colour image",
+                   first.color_path)
+    depth_k = _fit(source.depth_intrinsics or color_k, depth.shape[1], depth.shape[0],
+                   "depth image", first.depth_path)
+    provenance: dict[str, Any] = {
+        "adapter": adapter, "path": str(source.root.resolve()), "layout": source.layout,
+        "frames_found": source.found, "frames_written": len(frames),
+        "skipped": dict(sorted(skipped.items())), **source.details,
+    }
+    volume = TsdfFusion(depth_k, color_k, fusion) if fusion and not source.mesh_path else None
+    if volume is not None:
+        provenance["mesh"] = {"fused": True, "voxel_size": volume.params.voxel_size,
+                              "truncation": volume.params.truncation_m,
+                              "depth_range": [volume.params.depth_min, volume.params.depth_max],
+                              "stride": volume.params.stride}
+    elif source.mesh_path is not None:
+        provenance["mesh"] = {"fused": False, "file": source.mesh_path.name}
+    fusing = 0.0
+    with open_scene_writer(out_dir, source.name, color_k, depth_k, source.depth_scale,
+                           provenance) as writer:
+        for index, frame in enumerate(frames):
+            if index:
+                color = read_color_image(frame.color_path)
+                depth = read_depth_image(frame.depth_path)
+            if color.shape[:2] != (color_k.height, color_k.width):
+                raise InputError(f"colour image is {color.shape[1]}x{color.shape[0]}, the first "
+                                 f"frame's {color_k.width}x{color_k.height}", frame.color_path)
+            if depth.shape != (depth_k.height, depth_k.width):
+                raise InputError(f"depth image is {depth.shape[1]}x{depth.shape[0]}, the first "
+                                 f"frame's {depth_k.width}x{depth_k.height}", frame.depth_path)
+            depth = _mask_depth(depth, source.depth_scale, reading)
+            writer.add_frame(frame.id, color, depth, frame.pose)
+            if volume is not None and index % volume.params.stride == 0:
+                clock = time.perf_counter()
+                volume.integrate(depth, color, frame.pose, source.depth_scale)
+                fusing += time.perf_counter() - clock
+        if source.mesh_path is not None:
+            writer.set_mesh(read_ply(source.mesh_path))
+        elif volume is not None:
+            clock = time.perf_counter()
+            try:
+                mesh = volume.mesh()
+            except InputError as exc:
+                raise InputError(f"{exc}; --option depth_scale=UNITS_PER_METRE sets the depth "
+                                 "scale, --option fuse_depth_max=METRES the range, "
+                                 "--option fuse=false skips fusion", source.root) from None
+            fusing += time.perf_counter() - clock
+            writer.set_mesh(mesh)
+            click.echo(f"{source.name}: fused a mesh of {mesh.num_vertices} vertices and "
+                       f"{len(mesh.faces)} faces from {volume.frames} frames in "
+                       f"{fusing:.1f} s", err=True)
+    _report_skipped(source, skipped)
+    return out_dir
