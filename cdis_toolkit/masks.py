@@ -26,6 +26,7 @@ import numpy as np
 from cdis_toolkit.atomic import atomic_path, write_text
 from cdis_toolkit.errors import InputError, PluginError
 from cdis_toolkit.hookspecs import FrameContext, MaskProvider
+from cdis_toolkit.imagefile import read_image
 from cdis_toolkit.jsonfile import read_json
 from cdis_toolkit.progress import Progress
 from cdis_toolkit.scene import Frame, Scene
@@ -55,9 +56,7 @@ __all__ = [
 def read_label_map(path: str | Path) -> np.ndarray:
     """Read a single-channel 8- or 16-bit PNG label map as int32 HxW (0 = no mask)."""
     path = Path(path)
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path.is_file() else None
-    if image is None:
-        raise InputError("label map is missing or unreadable", path)
+    image = read_image(path, cv2.IMREAD_UNCHANGED, "label map")
     if image.ndim != 2 or image.dtype not in (np.uint8, np.uint16):
         channels = 1 if image.ndim == 2 else image.shape[2]
         raise InputError(f"label map must be a single-channel 8- or 16-bit PNG, not "

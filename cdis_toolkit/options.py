@@ -62,6 +62,14 @@ def convert_value(option: OptionSpec, value: Any, owner: str) -> Any:
     return converted
 
 
+def _hint(kind: str, name: str) -> str:
+    """How to pass option ``name`` to a plugin of ``kind`` on the command line."""
+    if kind == "superpoints":
+        return (f"--superpoint-option {name}=... in cdis segment, --option {name}=... in "
+                "cdis superpoints")
+    return f"--option {name}=..."
+
+
 def resolve_options(spec: PluginSpec, given: Mapping[str, Any]) -> dict[str, Any]:
     """Check ``given`` against ``spec.options``, convert it, and fill in the defaults."""
     owner = f"{spec.kind} plugin {spec.name!r}"
@@ -77,7 +85,7 @@ def resolve_options(spec: PluginSpec, given: Mapping[str, Any]) -> dict[str, Any
         if name in given:
             resolved[name] = convert_value(option, given[name], owner)
         elif option.required:
-            raise PluginError(f"{owner} needs the option {name} (--option {name}=...)")
+            raise PluginError(f"{owner} needs the option {name} ({_hint(spec.kind, name)})")
         else:
             resolved[name] = option.default
     return resolved

@@ -18,7 +18,7 @@ import click
 
 Mode = Literal["auto", "bar", "log", "quiet"]
 
-__all__ = ["Mode", "Progress", "timestamp"]
+__all__ = ["Mode", "Progress", "Relay", "timestamp"]
 
 
 def timestamp() -> str:
@@ -31,13 +31,21 @@ class Progress:
 
     ``mode``: ``auto`` (a bar on a terminal, log lines otherwise), ``bar``, ``log`` or
     ``quiet``. ``interval`` is the least time in seconds between two log lines of a stage.
+    ``verbosity`` (the count of ``-v`` flags) decides which :meth:`detail` lines are shown.
     """
 
-    def __init__(self, mode: Mode = "auto", interval: float = 5.0) -> None:
+    def __init__(self, mode: Mode = "auto", interval: float = 5.0, verbosity: int = 0) -> None:
         if mode == "auto":
             mode = "bar" if sys.stderr.isatty() else "log"
         self.mode: Mode = mode
         self.interval = interval
+        self.verbosity = verbosity
+
+    def detail(self, message: str, level: int = 1) -> None:
+        """A line shown only with at least ``level`` ``-v`` flags (1: timings and counts,
+        2: debug detail)."""
+        if self.verbosity >= level:
+            self.note(message)
 
     def note(self, message: str) -> None:
         """One line of information (not shown when quiet)."""
@@ -74,3 +82,16 @@ class Progress:
         yield advance
         click.echo(f"{timestamp()} {label}: {done}/{total} in {time.monotonic() - started:.1f} s",
                    err=True)
+
+
+class Relay(Progress):
+    """Hands the steps of a nested stage to the ``advance`` of an enclosing one, so that a
+    stage run in chunks still moves one step at a time."""
+
+    def __init__(self, advance: Callable[[int], None]) -> None:
+        super().__init__("quiet")
+        self._advance = advance
+
+    @contextmanager
+    def stage(self, label: str, total: int) -> Iterator[Callable[[int], None]]:
+        yield self._advance

@@ -29,6 +29,7 @@ import numpy as np
 
 from cdis_toolkit.atomic import atomic_directory, write_text
 from cdis_toolkit.errors import InputError
+from cdis_toolkit.imagefile import image_size, read_image
 from cdis_toolkit.jsonfile import read_json_object
 from cdis_toolkit.mesh import Mesh, read_ply, write_ply
 
@@ -43,6 +44,7 @@ __all__ = [
     "Mesh",
     "Scene",
     "SceneWriter",
+    "check_color_sizes",
     "read_gt",
     "read_pose",
     "read_scene",
@@ -81,14 +83,25 @@ class Intrinsics:
                 "width": self.width, "height": self.height}
 
     @classmethod
-    def from_dict(cls, data: Any, path: Path | None = None) -> Intrinsics:
-        try:
-            return cls(float(data["fx"]), float(data["fy"]), float(data["cx"]), float(data["cy"]),
-                       int(data["width"]), int(data["height"]))
-        except (KeyError, TypeError, ValueError):
-            raise InputError(
-                "intrinsics need numeric fx, fy, cx, cy, width and height", path
-            ) from None
+    def from_dict(cls, data: Any, path: Path | None = None, what: str = "intrinsics"
+                  ) -> Intrinsics:
+        """Intrinsics from ``{"fx", "fy", "cx", "cy", "width", "height"}``; ``what`` names
+        the field in errors. Focal lengths and sizes must be positive, all values finite."""
+        if not isinstance(data, dict):
+            raise InputError(f"{what} must be an object with fx, fy, cx, cy, width and height",
+                             path)
+        missing = [key for key in ("fx", "fy", "cx", "cy", "width", "height") if key not in data]
+        if missing:
+            raise InputError(f"{what} lack {', '.join(missing)}", path)
+        values = [data[key] for key in ("fx", "fy", "cx", "cy", "width", "height")]
+        if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
+            raise InputError(f"{what} need numeric fx, fy, cx, cy, width and height", path)
+        fx, fy, cx, cy, width, height = (float(v) for v in values)
+        if not all(np.isfinite([fx, fy, cx, cy])) or not (fx > 0 and fy > 0):
+            raise InputError(f"{what} need finite fx, fy, cx, cy with positive fx and fy", path)
+        if not (width.is_integer() and height.is_integer() and width > 0 and height > 0):
+            raise InputError(f"{what} need a positive integer width and height", path)
+        return cls(fx, fy, cx, cy, int(width), int(height))
 
 
 @dataclass(frozen=True, eq=False)
@@ -121,7 +134,8 @@ class Scene:
     depth_intrinsics: Intrinsics
     depth_scale: float = 1000.0
     root: Path | None = None
-    source: dict[str, Any] = field(default_factory=dict)
+    source: Any = field(default_factory=dict)
+    """Free-form provenance (any JSON value); nothing reads it."""
     load_mesh: Callable[[], Mesh] | None = field(default=None, repr=False)
     load_ground_truth: Callable[[], np.ndarray | None] | None = field(default=None, repr=False)
     _mesh: Mesh | None = field(default=None, repr=False)
@@ -145,35 +159,87 @@ class Scene:
 # Reading
 
 
+POSE_TOLERANCE = 1e-2
+"""Largest deviation from a rigid transform (orthonormal rotation, last row 0 0 0 1) taken
+for print rounding in pose files."""
+
+
 def read_pose(path: Path) -> np.ndarray:
-    """Read a 4x4 camera-to-world matrix from a text file (may contain -inf for lost tracking)."""
+    """Read a 4x4 camera-to-world matrix from a text file.
+
+    A matrix with a non-finite entry (ScanNet writes -inf for lost tracking) is returned as
+    it is; the reader skips such frames. A finite one must be rigid (within
+    :data:`POSE_TOLERANCE`).
+    """
     try:
         values = np.array(path.read_text().split(), dtype=np.float64)
     except FileNotFoundError:
         raise InputError("pose file not found", path) from None
-    except ValueError:
+    except (ValueError, UnicodeDecodeError):
         raise InputError("pose file is not a 4x4 matrix of numbers", path) from None
     if values.size != 16:
         raise InputError(f"pose file is not a 4x4 matrix ({values.size} numbers)", path)
-    return values.reshape(4, 4)
+    pose = values.reshape(4, 4)
+    if np.isfinite(pose).all():
+        rotation = pose[:3, :3]
+        if (np.abs(pose[3] - [0.0, 0.0, 0.0, 1.0]).max() > POSE_TOLERANCE
+                or np.abs(rotation @ rotation.T - np.eye(3)).max() > POSE_TOLERANCE
+                or np.linalg.det(rotation) < 0):
+            raise InputError("pose is not a rigid camera-to-world transform (rotation not "
+                             "orthonormal, or last row not 0 0 0 1)", path)
+    return pose
 
 
-def read_color(path: Path) -> np.ndarray:
-    """Read an 8-bit colour image as uint8 HxWx3 RGB."""
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR) if path.is_file() else None
-    if image is None:
-        raise InputError("colour image is missing or unreadable", path)
+def _check_size(image: np.ndarray, expected: Intrinsics | None, path: Path, what: str,
+                key: str) -> None:
+    if expected is not None and image.shape[:2] != (expected.height, expected.width):
+        raise InputError(f"{what} is {image.shape[1]}x{image.shape[0]} but scene.json "
+                         f"'{key}' says {expected.width}x{expected.height}", path)
+
+
+def check_color_sizes(scene: Scene) -> None:
+    """Refuse a scene whose colour images are not of the size of ``color_intrinsics``.
+
+    Reads only the image headers (a file whose header does not tell is decoded), so it is
+    cheap enough to run before any work; the error names the first such file and counts them.
+    """
+    if scene.root is None:
+        return
+    k = scene.color_intrinsics
+    wrong: list[tuple[Path, tuple[int, int]]] = []
+    for frame in scene.frames:
+        path = scene.root / "color" / f"{frame.id}.jpg"
+        size = image_size(path)
+        if size is None:
+            image = read_image(path, cv2.IMREAD_COLOR, "colour image")
+            size = (image.shape[1], image.shape[0])
+        if size != (k.width, k.height):
+            wrong.append((path, size))
+    if wrong:
+        path, (width, height) = wrong[0]
+        share = "every frame" if len(wrong) == len(scene.frames) else \
+            f"{len(wrong)} of {len(scene.frames)} frames"
+        raise InputError(f"colour image is {width}x{height} but scene.json 'color_intrinsics' "
+                         f"says {k.width}x{k.height} ({share})", path)
+
+
+def read_color(path: Path, intrinsics: Intrinsics | None = None) -> np.ndarray:
+    """Read an 8-bit colour image as uint8 HxWx3 RGB; its size must match ``intrinsics``."""
+    image = read_image(path, cv2.IMREAD_COLOR, "colour image")
+    _check_size(image, intrinsics, path, "colour image", "color_intrinsics")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
-def read_depth(path: Path, depth_scale: float) -> np.ndarray:
-    """Read a uint16 depth PNG as float32 metres (0 = invalid)."""
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path.is_file() else None
-    if image is None:
-        raise InputError("depth image is missing or unreadable", path)
+def read_depth(path: Path, depth_scale: float, intrinsics: Intrinsics | None = None
+               ) -> np.ndarray:
+    """Read a uint16 depth PNG as float32 metres (0 = invalid); its size must match
+    ``intrinsics``."""
+    image = read_image(path, cv2.IMREAD_UNCHANGED, "depth image")
     if image.dtype != np.uint16 or image.ndim != 2:
-        raise InputError(f"depth image must be single-channel uint16, not {image.dtype} "
-                         f"with {1 if image.ndim == 2 else image.shape[2]} channels", path)
+        channels = "" if image.ndim == 2 else f"{image.shape[2]}-channel "
+        raise InputError(f"depth image must be single-channel uint16, not {channels}"
+                         f"{image.dtype}", path)
+    _check_size(image, intrinsics, path, "depth image", "depth_intrinsics")
     return image.astype(np.float32) / np.float32(depth_scale)
 
 
@@ -191,6 +257,30 @@ def read_gt(path: Path, num_vertices: int) -> np.ndarray:
     return gt
 
 
+def _is_file_name(text: str) -> bool:
+    """Can ``text`` name a file inside a folder without leaving it?"""
+    return bool(text) and text not in (".", "..") and not any(c in text for c in "/\\\0")
+
+
+def _frame_ids(frames: Any, meta_path: Path) -> list[str]:
+    """The frame ids of scene.json: strings (or integers) that are plain file names, unique."""
+    if not isinstance(frames, list):
+        raise InputError("scene.json 'frames' must be a list of frame ids", meta_path)
+    ids: list[str] = []
+    for frame_id in frames:
+        if isinstance(frame_id, bool) or not isinstance(frame_id, str | int):
+            raise InputError(f"scene.json 'frames' must hold strings, not {frame_id!r}",
+                             meta_path)
+        if not _is_file_name(str(frame_id)):
+            raise InputError(f"scene.json frame id {str(frame_id)!r} is not a plain file name "
+                             "(empty, '.', '..' or with a path separator)", meta_path)
+        ids.append(str(frame_id))
+    if len(set(ids)) != len(ids):
+        twice = next(i for i in ids if ids.count(i) > 1)
+        raise InputError(f"scene.json lists frame {twice!r} twice", meta_path)
+    return ids
+
+
 def _read_metadata(root: Path) -> dict[str, Any]:
     meta_path = root / "scene.json"
     if not meta_path.is_file():
@@ -202,8 +292,10 @@ def _read_metadata(root: Path) -> dict[str, Any]:
     if meta["format"] != FORMAT:
         raise InputError(f"scene.json has format {meta['format']!r}; this version reads "
                          f"{FORMAT!r}", meta_path)
-    if not isinstance(meta["frames"], list):
-        raise InputError("scene.json 'frames' must be a list of frame ids", meta_path)
+    name = meta["name"]
+    if not isinstance(name, str) or not _is_file_name(name):
+        raise InputError(f"scene.json 'name' must be a non-empty string without path "
+                         f"separators, not {name!r}", meta_path)
     return meta
 
 
@@ -215,17 +307,28 @@ def scene_name_of(folder: str | Path) -> str:
     return name if isinstance(name, str) and name else folder.name
 
 
-def _check_counts(root: Path, ids: Sequence[str]) -> None:
-    colors = list((root / "color").glob("*.jpg")) if (root / "color").is_dir() else []
-    depths = list((root / "depth").glob("*.png")) if (root / "depth").is_dir() else []
-    if len(colors) != len(depths):
-        raise InputError(f"{len(colors)} colour images but {len(depths)} depth images",
-                         root / "depth")
+def _check_files(root: Path, ids: Sequence[str]) -> None:
+    """Every listed frame has its colour, depth and pose file; unlisted files are counted."""
     for folder, suffix in (("color", ".jpg"), ("depth", ".png"), ("pose", ".txt")):
         for frame_id in ids:
             path = root / folder / f"{frame_id}{suffix}"
             if not path.is_file():
                 raise InputError(f"frame {frame_id} listed in scene.json has no file", path)
+    listed = set(ids)
+    for folder, suffix in (("color", ".jpg"), ("depth", ".png")):
+        extra = [p for p in (root / folder).glob(f"*{suffix}") if p.stem not in listed]
+        if extra:
+            warnings.warn(f"{root / folder}: {len(extra)} image(s) of frames not listed in "
+                          f"scene.json are ignored (e.g. {min(extra).name})", CdisWarning,
+                          stacklevel=3)
+
+
+def _read_scene_mesh(path: Path) -> Mesh:
+    """The scene's ``mesh.ply``; a missing one says how to make it from the frames."""
+    if not path.is_file():
+        raise InputError(f"mesh file not found; fuse one from the frames with 'cdis fuse "
+                         f"{path.parent}'", path)
+    return read_ply(path)
 
 
 def read_scene(root: str | Path) -> Scene:
@@ -237,16 +340,18 @@ def read_scene(root: str | Path) -> Scene:
     root = Path(root)
     meta = _read_metadata(root)
     meta_path = root / "scene.json"
-    try:
-        depth_scale = float(meta["depth_scale"])
-    except (TypeError, ValueError):
-        raise InputError("scene.json 'depth_scale' must be a number", meta_path) from None
-    if not depth_scale > 0:
-        raise InputError("scene.json 'depth_scale' must be positive", meta_path)
-    color_k = Intrinsics.from_dict(meta["color_intrinsics"], meta_path)
-    depth_k = Intrinsics.from_dict(meta["depth_intrinsics"], meta_path)
-    ids = [str(frame_id) for frame_id in meta["frames"]]
-    _check_counts(root, ids)
+    scale = meta["depth_scale"]
+    if isinstance(scale, bool) or not isinstance(scale, int | float):
+        raise InputError(f"scene.json 'depth_scale' must be a number, not {scale!r}", meta_path)
+    depth_scale = float(scale)
+    if not (np.isfinite(depth_scale) and depth_scale > 0):
+        raise InputError("scene.json 'depth_scale' must be positive and finite", meta_path)
+    color_k = Intrinsics.from_dict(meta["color_intrinsics"], meta_path,
+                                   "scene.json 'color_intrinsics'")
+    depth_k = Intrinsics.from_dict(meta["depth_intrinsics"], meta_path,
+                                   "scene.json 'depth_intrinsics'")
+    ids = _frame_ids(meta["frames"], meta_path)
+    _check_files(root, ids)
 
     frames: list[Frame] = []
     invalid = 0
@@ -259,8 +364,9 @@ def read_scene(root: str | Path) -> Scene:
         depth_path = root / "depth" / f"{frame_id}.png"
         frames.append(Frame(
             frame_id, pose,
-            load_color=lambda p=color_path: read_color(p),  # type: ignore[misc]
-            load_depth=lambda p=depth_path: read_depth(p, depth_scale),  # type: ignore[misc]
+            load_color=lambda p=color_path: read_color(p, color_k),  # type: ignore[misc]
+            load_depth=lambda p=depth_path: read_depth(p, depth_scale,  # type: ignore[misc]
+                                                       depth_k),
         ))
     if invalid:
         warnings.warn(f"{root}: skipped {invalid} of {len(ids)} frames whose pose is not finite",
@@ -268,7 +374,7 @@ def read_scene(root: str | Path) -> Scene:
 
     mesh_path, gt_path = root / "mesh.ply", root / "gt.txt"
     scene = Scene(meta["name"], frames, color_k, depth_k, depth_scale, root,
-                  dict(meta.get("source") or {}), load_mesh=lambda: read_ply(mesh_path))
+                  meta.get("source", {}), load_mesh=lambda: _read_scene_mesh(mesh_path))
     if gt_path.is_file():
         scene.load_ground_truth = lambda: read_gt(gt_path, scene.mesh().num_vertices)
     return scene
@@ -294,13 +400,13 @@ class SceneWriter:
 
     def __init__(self, path: Path, name: str, color_intrinsics: Intrinsics,
                  depth_intrinsics: Intrinsics, depth_scale: float = 1000.0,
-                 source: dict[str, Any] | None = None, jpeg_quality: int = 95) -> None:
+                 source: Any = None, jpeg_quality: int = 95) -> None:
         self.path = path
         self.name = name
         self.color_intrinsics = color_intrinsics
         self.depth_intrinsics = depth_intrinsics
         self.depth_scale = float(depth_scale)
-        self.source = dict(source or {})
+        self.source = {} if source is None else source
         self.jpeg_quality = int(jpeg_quality)
         self.frame_ids: list[str] = []
         for folder in ("color", "depth", "pose"):
@@ -311,10 +417,17 @@ class SceneWriter:
         """Add one frame: uint8 HxWx3 RGB, depth as float metres or uint16 units, 4x4 pose."""
         if frame_id in self.frame_ids:
             raise InputError(f"frame id {frame_id!r} written twice")
+        if not _is_file_name(frame_id):
+            raise InputError(f"frame id {frame_id!r} is not a plain file name")
         color = np.asarray(color)
         if color.dtype != np.uint8 or color.ndim != 3 or color.shape[2] != 3:
             raise InputError(f"frame {frame_id}: colour must be uint8 HxWx3")
         depth = np.asarray(depth)
+        for image, k, what in ((color, self.color_intrinsics, "colour"),
+                               (depth, self.depth_intrinsics, "depth")):
+            if image.shape[:2] != (k.height, k.width):
+                raise InputError(f"frame {frame_id}: {what} image is {image.shape[1]}x"
+                                 f"{image.shape[0]} but its intrinsics are {k.width}x{k.height}")
         if depth.dtype != np.uint16:
             scaled = np.nan_to_num(depth.astype(np.float64) * self.depth_scale, nan=0.0)
             depth = np.clip(np.round(scaled), 0, 65535).astype(np.uint16)
@@ -352,7 +465,7 @@ class SceneWriter:
 @contextmanager
 def open_scene_writer(out_dir: str | Path, name: str, color_intrinsics: Intrinsics,
                       depth_intrinsics: Intrinsics, depth_scale: float = 1000.0,
-                      source: dict[str, Any] | None = None) -> Iterator[SceneWriter]:
+                      source: Any = None) -> Iterator[SceneWriter]:
     """Write a scene atomically: nothing appears at ``out_dir`` unless the block succeeds."""
     with atomic_directory(out_dir) as tmp:
         writer = SceneWriter(tmp, name, color_intrinsics, depth_intrinsics, depth_scale, source)

@@ -94,7 +94,7 @@ def test_index_duplicate_keeps_first_position_last_confidence(tmp_path: Path) ->
     ("/abs/mask.txt 0 0.5", "must be relative"),
     ("m/a.txt 0", "line 2: expected 'relpath label confidence'"),
     ("m/a.txt zero 0.5", "line 2: label and confidence must be numbers"),
-    ("m/a.txt 0 nan", "line 2: confidence must be finite"),
+    ("m/a.txt 0 nan", "line 2: confidence must be a finite number"),
 ])
 def test_index_errors_name_file_and_line(tmp_path: Path, line: str, message: str) -> None:
     index = tmp_path / "pred" / "s.txt"

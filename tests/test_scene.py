@@ -141,15 +141,15 @@ def test_scene_json_not_json(tmp_path: Path) -> None:
 def test_missing_colour_image(tmp_path: Path) -> None:
     root = make_scene(tmp_path / "s")
     (root / "color" / "000002.jpg").unlink()
-    _expect(root, "colour images but", "depth")
+    _expect(root, "no file", "color/000002.jpg")
     (root / "depth" / "000002.png").unlink()
-    _expect(root, "no file", "000002.jpg")
+    _expect(root, "no file", "color/000002.jpg")
 
 
 def test_unreadable_colour_image(tmp_path: Path) -> None:
     root = make_scene(tmp_path / "s")
     (root / "color" / "000001.jpg").write_bytes(b"not a jpeg")
-    _expect(root, "missing or unreadable", "000001.jpg", lambda s: s.frames[1].color())
+    _expect(root, "not a readable PNG or JPEG", "000001.jpg", lambda s: s.frames[1].color())
 
 
 def test_depth_not_uint16(tmp_path: Path) -> None:

@@ -22,3 +22,31 @@ def option_flag(flag: str = "--option", dest: str = "options",
 def create_plugin(kind: str, name: str, pairs: Sequence[str]) -> Any:
     """Instantiate plugin ``name`` of ``kind`` with ``key=value`` pairs from the command line."""
     return get_registry().create(kind, name, split_pairs(pairs))
+
+
+def verbosity() -> int:
+    """How many ``-v`` flags were given to ``cdis`` (0 outside a command line)."""
+    context = click.get_current_context(silent=True)
+    obj = context.find_root().obj if context is not None else None
+    return int(obj.get("verbose", 0)) if isinstance(obj, dict) else 0
+
+
+def param_help() -> str:
+    """Help of ``--param``: every core parameter with its ``paper`` default."""
+    from cdis_toolkit.core.params import CdisParams
+
+    names = ", ".join(f"{name}={value}" for name, value in CdisParams().to_dict().items())
+    return ("Override a core parameter of the preset (repeatable), e.g. tau_co=0.3. Names "
+            f"and paper defaults: {names}. Their meaning: docs/method.md.")
+
+
+def preset_help() -> str:
+    """Help of ``--preset``: what the two parameter sets are and how they differ."""
+    from cdis_toolkit.core.params import PRESETS
+
+    paper = PRESETS["paper"].to_dict()
+    changed = ", ".join(f"{name}={value}" for name, value in PRESETS["released"].to_dict().items()
+                        if value != paper[name])
+    return ("Parameter set of the core. paper: the values of the CDIS paper (q_max 5, "
+            "tau_IoU2D 0.8, tau_IoU3D 0.6, tau_IoMin3D 0.8, tau_co 0.5). released: the values "
+            f"of the authors' released code, which differ in {changed}.")

@@ -13,19 +13,18 @@ import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from cdis_toolkit.commands.evaluate import format_result
 from cdis_toolkit.errors import InputError
-from cdis_toolkit.evaluation import EvaluationResult, SceneInput, evaluate, get_protocol
-from cdis_toolkit.predictions import NPZ_NAME, read_prediction_npz
+from cdis_toolkit.evaluation import get_protocol
 from cdis_toolkit.registry import get_registry
-from cdis_toolkit.render import preview_image, write_png
-from cdis_toolkit.report import write_report
-from cdis_toolkit.scene import Scene, read_scene
-from cdis_toolkit.segmentation import SegmentConfig, resolve_params, segment_scene_dir
+
+if TYPE_CHECKING:
+    from cdis_toolkit.evaluation import EvaluationResult
+    from cdis_toolkit.scene import Scene
 
 MASKS, SUPERPOINTS, PROTOCOL, PARAMS = "rgbd-graph", "felzenszwalb", "scannet200", "paper"
 NOISE = 1
@@ -50,6 +49,8 @@ class _Steps:
 
 def generate(out_dir: Path, seed: int, preset_name: str) -> Scene:
     """Write synthetic scene ``seed`` through the ``synthetic`` dataset adapter; open it."""
+    from cdis_toolkit.scene import read_scene
+
     adapter = get_registry().create("dataset", "synthetic",
                                     {"seed": seed, "preset": preset_name, "noise": NOISE})
     names = adapter.scenes(None)
@@ -94,6 +95,12 @@ def demo(ctx: click.Context, out: Path, preset_name: str, seed: int) -> None:
     Needs no data and no model weights: the scene is generated with known instances and
     the 2D masks come from the weights-free rgbd-graph provider.
     """
+    from cdis_toolkit.evaluation import SceneInput, evaluate
+    from cdis_toolkit.predictions import NPZ_NAME, read_prediction_npz
+    from cdis_toolkit.render import preview_image, write_png
+    from cdis_toolkit.report import write_report
+    from cdis_toolkit.segmentation import SegmentConfig, resolve_params, segment_scene_dir
+
     scene_dir, pred_dir = out / "scene", out / "prediction"
     preview_path, report_path = out / "preview.png", out / "report.html"
     _check_replaceable(scene_dir, "scene.json")
@@ -127,8 +134,11 @@ def demo(ctx: click.Context, out: Path, preset_name: str, seed: int) -> None:
         lambda e: f"{e.num_gt} GT instances, {e.num_predictions} predictions")
 
     def pictures() -> Path:
-        labels = get_protocol(PROTOCOL).label_array
-        write_png(preview_path, preview_image(scene.mesh(), prediction.instance_ids, gt, labels))
+        protocol = get_protocol(PROTOCOL)
+        write_png(preview_path, preview_image(scene.mesh(), prediction.instance_ids, gt,
+                                              protocol.label_array,
+                                              min_vertices=protocol.min_region_size,
+                                              legend=True))
         write_report(evaluation, report_path, [preview_path], title=f"cdis demo: {scene.name}")
         return report_path
 

@@ -3,13 +3,17 @@
 A label map holds raw ids (0 or negative = no mask, 1..K = masks; ids need not be
 consecutive). Before tracking, masks smaller than ``min_mask_pixels`` and, when the border
 rule is on, masks lying mostly in the image border band are dropped, and the kept masks of
-frame t get compact ids 1..K_t. Each (frame, compact id) pair is a *slot*: slot
+frame t get compact ids 1..K_t in the order of their first pixel on the grid (raster order),
+not of their raw ids: every tie the core breaks by mask id then depends on the masks alone,
+not on how a label map numbers them. Each (frame, compact id) pair is a *slot*: slot
 ``offsets[t] + l`` for l in 0..K_t, where slot ``offsets[t]`` stands for "no mask".
 
 Areas are counted on the tracking pixel grid (every ``stride``-th pixel in x and y, see
 :meth:`CdisParams.stride_for`) and scaled by ``stride**2``; the lookup tables cover the raw ids seen on that grid,
 raw ids only found between grid pixels map to "no mask" (such masks are thinner than the
-grid and far below any useful minimum area).
+grid and far below any useful minimum area); they are counted as ``dropped_thin``, so that
+every mask of the input is accounted for: masks in the label maps = kept + dropped_small +
+dropped_border + dropped_thin.
 """
 
 from __future__ import annotations
@@ -32,7 +36,8 @@ class FrameLabels:
     ``lut[raw_offsets[t] + r]`` for 0 <= r < raw_offsets[t+1] - raw_offsets[t], 0 = dropped.
     ``counts`` (int64 T): K_t. ``offsets`` (int64 T+1): first slot of each frame; frame t
     owns slots offsets[t] .. offsets[t] + K_t. ``area`` (int64 per slot): mask area in
-    sampled pixels (slot 0 of a frame: 0). ``dropped_small``/``dropped_border``: counts.
+    sampled pixels (slot 0 of a frame: 0). ``dropped_small``/``dropped_border``/
+    ``dropped_thin`` (no pixel on the sampling grid): counts of dropped masks.
     """
 
     raw_offsets: np.ndarray
@@ -42,6 +47,7 @@ class FrameLabels:
     area: np.ndarray
     dropped_small: int
     dropped_border: int
+    dropped_thin: int = 0
 
     @property
     def num_frames(self) -> int:
@@ -83,11 +89,12 @@ def _max_labels(labels: np.ndarray, stride: int) -> np.ndarray:  # pragma: no co
 
 @numba.njit(parallel=True, cache=True)
 def _label_areas(labels: np.ndarray, stride: int, raw_offsets: np.ndarray, band_x: int,
-                 band_y: int) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - numba
+                 band_y: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
     frames, height, width = labels.shape
     total = raw_offsets[-1]
     area = np.zeros(total, dtype=np.int64)
     border = np.zeros(total, dtype=np.int64)
+    first = np.zeros(total, dtype=np.int64)
     for t in numba.prange(frames):
         base = raw_offsets[t]
         for y in range(0, height, stride):
@@ -96,10 +103,40 @@ def _label_areas(labels: np.ndarray, stride: int, raw_offsets: np.ndarray, band_
                 value = labels[t, y, x]
                 if value <= 0:
                     continue
+                if area[base + value] == 0:
+                    first[base + value] = y * width + x
                 area[base + value] += 1
                 if in_band_y or x < band_x or x >= width - band_x:
                     border[base + value] += 1
-    return area, border
+    return area, border, first
+
+
+_PRESENCE = 1 << 16
+"""Ids below this are tracked in a fixed table by :func:`_thin_masks` (uint16 label maps)."""
+
+
+@numba.njit(parallel=True, cache=True)
+def _thin_masks(labels: np.ndarray, raw_offsets: np.ndarray,
+                area: np.ndarray) -> np.ndarray:  # pragma: no cover - numba
+    """Per frame: how many distinct ids > 0 occur only between the sampling-grid pixels
+    (ids at or above :data:`_PRESENCE` are counted once per frame however many there are)."""
+    frames, height, width = labels.shape
+    out = np.zeros(frames, dtype=np.int64)
+    for t in numba.prange(frames):
+        base, on_grid = raw_offsets[t], raw_offsets[t + 1] - raw_offsets[t]
+        present = np.zeros(_PRESENCE, dtype=np.bool_)
+        beyond = False
+        for y in range(height):
+            for x in range(width):
+                value = labels[t, y, x]
+                if value <= 0 or (value < on_grid and area[base + value] > 0):
+                    continue
+                if value < _PRESENCE:
+                    present[value] = True
+                else:
+                    beyond = True
+        out[t] = np.count_nonzero(present) + (1 if beyond else 0)
+    return out
 
 
 def index_labels(labels: np.ndarray, params: CdisParams) -> FrameLabels:
@@ -111,7 +148,8 @@ def index_labels(labels: np.ndarray, params: CdisParams) -> FrameLabels:
     np.cumsum(largest + 1, out=raw_offsets[1:])
     band_x = int(round(params.border_margin * width))
     band_y = int(round(params.border_margin * height))
-    area, border = _label_areas(labels, stride, raw_offsets, band_x, band_y)
+    area, border, first = _label_areas(labels, stride, raw_offsets, band_x, band_y)
+    dropped_thin = int(_thin_masks(labels, raw_offsets, area).sum()) if stride > 1 else 0
 
     present = area > 0
     big = area * stride * stride >= params.min_mask_pixels
@@ -122,9 +160,14 @@ def index_labels(labels: np.ndarray, params: CdisParams) -> FrameLabels:
 
     frame_of = np.repeat(np.arange(frames), largest + 1)
     kept_before = np.concatenate([[0], np.cumsum(keep)])
-    local = kept_before[1:] - kept_before[raw_offsets[:-1]][frame_of]
-    lut = np.where(keep, local, 0).astype(np.int32)
     counts = (kept_before[raw_offsets[1:]] - kept_before[raw_offsets[:-1]]).astype(np.int64)
+    # compact ids in order of each mask's first grid pixel, not of its raw id: the result
+    # must not depend on how a label map numbers its masks (ties go to the lower id)
+    kept_ids = np.flatnonzero(keep)
+    by_first = kept_ids[np.lexsort((first[kept_ids], frame_of[kept_ids]))]
+    lut = np.zeros(len(keep), dtype=np.int32)
+    lut[by_first] = (np.arange(len(by_first)) - kept_before[raw_offsets[:-1]][frame_of[by_first]]
+                     + 1)
     offsets = np.zeros(frames + 1, dtype=np.int64)
     np.cumsum(counts + 1, out=offsets[1:])
 
@@ -132,4 +175,4 @@ def index_labels(labels: np.ndarray, params: CdisParams) -> FrameLabels:
     kept = np.flatnonzero(keep)
     slot_area[offsets[frame_of[kept]] + lut[kept]] = area[kept]
     return FrameLabels(raw_offsets, lut, counts, offsets, slot_area, dropped_small,
-                       dropped_border)
+                       dropped_border, dropped_thin)

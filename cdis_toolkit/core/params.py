@@ -77,14 +77,24 @@ class CdisParams:
     """Instance pairs whose superpoint IoMin exceeds this are consolidated."""
     tau_co: float = 0.5
     """Temporal co-occurrence above this: two objects (split); otherwise one (merge)."""
+    split_vote_share: float = 0.4
+    """Final vote: a stage-3 split takes a superpoint from the larger instance when another
+    instance claimed it in at least this share of the frames that see it (0 = the vote
+    ignores splits; see docs/method.md)."""
     min_instance_vertices: int = 100
     """Instances with fewer vertices are dropped from the output."""
     scoring: str = "support"
     """Instance confidence rule, one of ``SCORINGS``."""
+    # -- after the final vote --------------------------------------------------------------
+    completion_cell: float = 0.05
+    """Completion: superpoints with vertices in one grid cell of this size (m) touch."""
     # -- stage switches (ablations) ------------------------------------------------------
     tracking: bool = True
     merging: bool = True
     consolidation: bool = True
+    completion: bool = True
+    """Never-seen superpoints take the instance of the superpoints they touch (not in the
+    paper; see docs/method.md and :mod:`cdis_toolkit.core.completion`)."""
 
     def __post_init__(self) -> None:
         if self.queue_size < 1:
@@ -94,12 +104,12 @@ class CdisParams:
             if getattr(self, name) < 0:
                 raise InputError(f"parameter {name} must not be negative, not {getattr(self, name)}")
         for name in ("tau_iou2d", "tau_iou3d", "tau_iomin3d", "tau_co", "association_share",
-                     "min_association_ratio",
+                     "min_association_ratio", "split_vote_share",
                      "border_max_share", "border_margin"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise InputError(f"parameter {name} must lie in [0, 1], not {value}")
-        for name in ("warp_tolerance", "visibility_tolerance"):
+        for name in ("warp_tolerance", "visibility_tolerance", "completion_cell"):
             if not getattr(self, name) > 0:
                 raise InputError(f"parameter {name} must be positive metres, not {getattr(self, name)}")
         if self.scoring not in SCORINGS:
@@ -122,7 +132,7 @@ class CdisParams:
         for key, value in overrides.items():
             if key not in declared:
                 raise InputError(f"unknown parameter {key!r}{did_you_mean(key, declared)}; "
-                                 f"parameters are: {', '.join(declared)}")
+                                 "'cdis segment --help' lists them under --param")
             converted[key] = _convert(key, type(getattr(self, key)), value)
         return dataclasses.replace(self, **converted)
 
@@ -175,6 +185,8 @@ PRESETS: dict[str, CdisParams] = {
         border_max_share=0.7,
         min_track_frames=3,
         min_association_ratio=0.0,
+        split_vote_share=0.0,
+        completion=False,
     ),
 }
 """Named parameter sets: ``paper`` (the publication) and ``released`` (the authors' code)."""

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import re
 import warnings
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -30,9 +31,12 @@ import numpy as np
 
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.hookspecs import FrameContext, MaskProviderSpec, OptionSpec, hookimpl
+from cdis_toolkit.imagefile import read_image
 from cdis_toolkit.masks import MAX_LABEL, SCORES_FILE, flatten_masks, read_scores
 from cdis_toolkit.scene import CdisWarning
 
+MAX_ASPECT_CHANGE = 0.02
+"""Masks whose aspect ratio differs more from the colour images' are refused, not resized."""
 LAYOUTS = ("auto", "cdis", "official-cdis", "maskclustering", "sai3d", "npz")
 MISSING = ("error", "skip")
 _PATTERNS = {
@@ -60,9 +64,7 @@ def detect_layout(folder: Path) -> str:
         if any(name.endswith(".npz") for name in names):
             return "npz"
         raise InputError("no mask files (*.png, maskraw_*.png, *.npz) found", folder)
-    image = cv2.imread(str(folder / pngs[0]), cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise InputError("mask image is unreadable", folder / pngs[0])
+    image = read_image(folder / pngs[0], cv2.IMREAD_UNCHANGED, "mask image")
     if image.dtype == np.uint8:
         return "maskclustering"
     if image.dtype == np.uint16 and (image == 65535).any():
@@ -134,12 +136,10 @@ class PrecomputedProvider:
     # -- reading --------------------------------------------------------------------------
 
     def _read_png(self, path: Path) -> np.ndarray:
-        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if image is None:
-            raise InputError("mask image is unreadable", path)
+        image = read_image(path, cv2.IMREAD_UNCHANGED, "mask image")
         if image.ndim != 2 or image.dtype not in (np.uint8, np.uint16):
-            raise InputError(f"{self._resolved} masks must be single-channel 8- or 16-bit "
-                             f"PNGs, not {image.dtype} of shape {image.shape}", path)
+            raise InputError(f"masks of the {self._resolved} layout must be single-channel "
+                             f"8- or 16-bit PNGs, not {image.dtype} of shape {image.shape}", path)
         return image
 
     def _read(self, path: Path, frame_id: str) -> tuple[np.ndarray, np.ndarray]:
@@ -168,25 +168,33 @@ class PrecomputedProvider:
 
     def _read_npz(self, path: Path) -> tuple[np.ndarray, np.ndarray]:
         try:
-            with np.load(path) as data:
+            with np.load(path, allow_pickle=False) as data:
                 if "masks" not in data:
                     raise InputError("npz masks file lacks the array 'masks'", path)
                 masks = np.asarray(data["masks"]).astype(bool)
                 scores = (np.asarray(data["scores"], np.float32) if "scores" in data
                           else np.ones(len(masks), np.float32))
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
             raise InputError(f"npz masks file is unreadable ({exc})", path) from None
-        if masks.ndim != 3 or len(scores) != len(masks):
+        if masks.ndim != 3 or scores.ndim != 1 or len(scores) != len(masks):
             raise InputError(f"npz 'masks' must be K x H x W with K 'scores'; got "
                              f"{masks.shape} and {scores.shape}", path)
+        if not np.isfinite(scores).all():
+            raise InputError("npz 'scores' must be finite numbers", path)
         return flatten_masks(masks, scores, self.min_area)
 
     def _fit(self, labels: np.ndarray, shape: tuple[int, int], path: Path) -> np.ndarray:
         if labels.shape == shape:
             return labels
+        size = f"{labels.shape[1]}x{labels.shape[0]}"
+        aspect, wanted = labels.shape[1] / labels.shape[0], shape[1] / shape[0]
+        if abs(aspect / wanted - 1.0) > MAX_ASPECT_CHANGE:
+            raise InputError(f"mask is {size}, of another aspect ratio than the colour images "
+                             f"({shape[1]}x{shape[0]} by color_intrinsics): not a mask of "
+                             "this frame", path)
         if not self._warned_resize:
-            warnings.warn(f"{path}: masks are {labels.shape[1]}x{labels.shape[0]} but the colour "
-                          f"images are {shape[1]}x{shape[0]}; resizing them by nearest "
+            warnings.warn(f"{path}: masks are {size} but the colour images are "
+                          f"{shape[1]}x{shape[0]} (color_intrinsics); resizing them by nearest "
                           f"neighbour (warned once)", CdisWarning, stacklevel=3)
             self._warned_resize = True
         resized = cv2.resize(labels.astype(np.float32), (shape[1], shape[0]),

@@ -91,7 +91,8 @@ class SegsJsonBackend:
                 return candidate
         where = ", ".join(str(c) for c in candidates) or "nowhere (no scene folder known)"
         raise InputError(f"no precomputed superpoint file found; looked for {where}; "
-                         f"give one with --option path=FILE", context.root)
+                         f"give one with --superpoint-option path=FILE (cdis segment) or "
+                         f"--option path=FILE (cdis superpoints)", context.root)
 
     def compute(self, mesh: Mesh, context: SceneContext) -> np.ndarray:
         return read_segs_json(self.locate(context), mesh.num_vertices)

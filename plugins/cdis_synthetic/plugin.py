@@ -58,7 +58,7 @@ class SyntheticAdapter:
 
 
 def _rate(name: str, what: str) -> OptionSpec:
-    return OptionSpec(name, float, None, f"probability per candidate and frame that {what} "
+    return OptionSpec(name, float, None, f"probability per candidate and frame that {what}; "
                       "unset: from --noise")
 
 
@@ -70,7 +70,7 @@ OPTIONS = (
                "2 a poor one", tuple(NOISE_LEVELS)),
     OptionSpec("num_scenes", int, 1, "number of scenes, seeds seed .. seed+num_scenes-1"),
     OptionSpec("name", str, None, "scene name (default synthetic_<preset>_<seed>)"),
-    OptionSpec("num_objects", int, None, "number of objects besides walls, floor and ceiling "
+    OptionSpec("num_objects", int, None, "number of objects besides walls, floor and ceiling; "
                "unset: from the preset"),
     OptionSpec("num_frames", int, None, "number of frames; unset: from the preset"),
     OptionSpec("width", int, None, "image width in pixels; unset: from the preset"),
@@ -91,11 +91,11 @@ OPTIONS = (
     _rate("spurious_rate", "a wall, floor or ceiling gets a spurious blob mask"),
     _rate("border_rate", "a mask at the image border loses a band along it"),
     _rate("boundary_rate", "a mask is eroded or dilated"),
-    OptionSpec("boundary_px", int, None, "largest erosion/dilation radius in pixels at 640x480 "
+    OptionSpec("boundary_px", int, None, "largest erosion/dilation radius in pixels at 640x480; "
                "unset: from --noise"),
-    OptionSpec("min_mask_area", int, None, "smallest mask kept, pixels at 640x480 "
+    OptionSpec("min_mask_area", int, None, "smallest mask kept, pixels at 640x480; "
                "unset: from --noise"),
-    OptionSpec("persistence", float, None, "frame-to-frame correlation of the errors, 0-1 "
+    OptionSpec("persistence", float, None, "frame-to-frame correlation of the errors, 0-1; "
                "unset: from --noise"),
     OptionSpec("shuffle_ids", bool, True, "shuffle mask ids per frame (a segmenter has no memory)"),
     OptionSpec("write_instances", bool, False, "also write the exact instance ids as "
