@@ -10,6 +10,11 @@ a fresh subprocess so that its peak RSS is its own, and checks both give the sam
 Budget (issue #4): <= 14 s for the full text set on 2 cores (the official script needs
 about 410 s), far less from npz. With fewer scenes the budget scales linearly.
 
+Then (issue #14) the whole ``cdis evaluate --format txt`` process (start-up, reading,
+AP, printing) beside a plain read of the same files (``cat`` of every GT and prediction
+file to /dev/null), alternately, files in the page cache: budget <= 6 s for the full set
+on 2 cores, and within 1.5x of reading the files.
+
     python benchmarks/bench_eval.py --scenes 40 --dir /tmp/cdis-bench-eval
     python benchmarks/bench_eval.py            # the full 312-scene set (~10 GB of disk)
 """
@@ -18,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import shutil
 import subprocess
@@ -29,6 +35,8 @@ from pathlib import Path
 import numpy as np
 
 BUDGET_TEXT_S = 14.0
+BUDGET_PROCESS_S = 6.0
+PROCESS_RATIO = 1.5
 FULL_SCENES = 312
 OBJECT_LABELS = (2, 4, 5, 6, 7, 8, 9, 10, 11, 13, 14, 15, 16, 17, 18, 19, 21, 22, 23, 24)
 
@@ -134,6 +142,39 @@ def _run_child(root: Path, pred_format: str, workers: int) -> dict[str, float]:
     return json.loads(output.strip().splitlines()[-1])
 
 
+def _wall_cpu(argv: list[str], stdin: bytes | None = None) -> tuple[float, float]:
+    """(wall s, CPU s of the child) of one process, its output discarded."""
+    start = time.perf_counter()
+    child = subprocess.Popen(argv, stdin=subprocess.PIPE if stdin is not None else None,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    if stdin is not None and child.stdin is not None:
+        child.stdin.write(stdin)
+        child.stdin.close()
+    _, status, usage = os.wait4(child.pid, 0)
+    if os.waitstatus_to_exitcode(status):
+        raise SystemExit(f"{argv[0]} failed")
+    return time.perf_counter() - start, usage.ru_utime + usage.ru_stime
+
+
+def measure_process(root: Path, repeats: int) -> dict[str, float]:
+    """Whole ``cdis evaluate`` processes beside ``cat`` of the same files (best of repeats)."""
+    files = sorted(str(p) for p in (root / "gt").glob("*.txt"))
+    files += sorted(str(p) for p in (root / "pred").rglob("*.txt"))
+    listing = "\0".join(files).encode()
+    cat = ["xargs", "-0", "-n", "4096", "cat"]
+    evaluate = [sys.executable, "-c", "from cdis_toolkit.cli import main; main()", "evaluate",
+                "--pred", str(root / "pred"), "--gt", str(root / "gt"), "--format", "txt"]
+    _wall_cpu(cat, listing)  # into the page cache
+    _wall_cpu(evaluate)
+    cats, ours = [], []
+    for _ in range(repeats):
+        cats.append(_wall_cpu(cat, listing))
+        ours.append(_wall_cpu(evaluate))
+    best_cat, best_ours = min(cats), min(ours)
+    return {"cat_s": best_cat[0], "cat_cpu_s": best_cat[1], "evaluate_s": best_ours[0],
+            "evaluate_cpu_s": best_ours[1]}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenes", type=int, default=FULL_SCENES)
@@ -142,6 +183,8 @@ def main() -> None:
     parser.add_argument("--dir", type=Path, help="data folder (kept; default: a temporary one)")
     parser.add_argument("--workers", type=int, default=0, help="reader threads (0: auto)")
     parser.add_argument("--repeat", type=int, default=2, help="timed runs per format")
+    parser.add_argument("--no-process", action="store_true",
+                        help="skip the whole-process cdis evaluate / cat comparison")
     parser.add_argument("--measure", choices=["txt", "npz"], help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.measure:
@@ -170,6 +213,16 @@ def main() -> None:
         print(f"text budget for {args.scenes} scenes: {budget:.2f} s -> {verdict}")
         per_scene = results["txt"]["seconds"] / args.scenes
         print(f"estimate for {FULL_SCENES} scenes from text: {per_scene * FULL_SCENES:.1f} s")
+        if not args.no_process:
+            proc = measure_process(root, args.repeat)
+            budget = BUDGET_PROCESS_S * args.scenes / FULL_SCENES
+            ratio = proc["evaluate_s"] / proc["cat_s"]
+            print(f"whole process: cdis evaluate --format txt {proc['evaluate_s']:.2f} s wall "
+                  f"({proc['evaluate_cpu_s']:.1f} s CPU); cat of the same files "
+                  f"{proc['cat_s']:.2f} s wall ({proc['cat_cpu_s']:.1f} s CPU); ratio "
+                  f"{ratio:.2f} (budget {budget:.2f} s and {PROCESS_RATIO}x: "
+                  f"{'ok' if proc['evaluate_s'] <= budget and ratio <= PROCESS_RATIO else 'OVER'})")
+            print(f"load average: {', '.join(f'{x:.1f}' for x in os.getloadavg())}")
     finally:
         if args.dir is None:
             shutil.rmtree(root, ignore_errors=True)

@@ -1,7 +1,9 @@
 """The ``cdis`` command line: parse, look plugins up, call the library, report.
 
-Each command lives in its own module under :mod:`cdis_toolkit.commands`. Errors of the
-:class:`~cdis_toolkit.errors.CdisError` family print one line and exit with status 2.
+Each command lives in its own module under :mod:`cdis_toolkit.commands`, imported only when
+the command runs (or ``--help`` lists it), so that ``cdis --version`` starts in a blink.
+Errors of the :class:`~cdis_toolkit.errors.CdisError` family print one line and exit with
+status 2.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from typing import Any
 import click
 
 from cdis_toolkit import __version__
-from cdis_toolkit.commands import COMMANDS
+from cdis_toolkit.commands import LazyGroup
 from cdis_toolkit.errors import CdisError
 
 
@@ -23,7 +25,7 @@ def _show_warning(message: Any, category: type[Warning], filename: str, lineno: 
     click.echo(f"cdis: warning: {message}", err=True)
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, "--version", prog_name="cdis")
 @click.option("-v", "--verbose", count=True, help="More log output (-vv for debug).")
 @click.pass_context
@@ -36,10 +38,6 @@ def cli(ctx: click.Context, verbose: int) -> None:
     logging.basicConfig(level=level, format="cdis: %(message)s", stream=sys.stderr)
     ctx.ensure_object(dict)
     ctx.obj["verbose"] = verbose
-
-
-for command in COMMANDS():
-    cli.add_command(command)
 
 
 def main(argv: list[str] | None = None) -> None:

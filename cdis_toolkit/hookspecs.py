@@ -21,10 +21,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
-import numpy as np
 import pluggy
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from cdis_toolkit.mesh import Mesh
     from cdis_toolkit.scene import Intrinsics
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from plyfile import PlyData, PlyElement
+from plyfile import PlyData, PlyElement, PlyElementParseError
 
 from cdis_toolkit.atomic import atomic_path
 from cdis_toolkit.errors import InputError
@@ -57,13 +57,26 @@ class Mesh:
         )
 
 
+# Face lists of three indices: a binary file then maps as fixed-size records (milliseconds
+# for 300k faces) instead of being parsed row by row (seconds).
+_TRIANGLE_LISTS = {"face": {"vertex_indices": 3, "vertex_index": 3}}
+
+
+def _read_plydata(path: Path) -> PlyData:
+    """The parsed file; triangle faces in one pass, any other faces row by row."""
+    try:
+        return PlyData.read(str(path), known_list_len=_TRIANGLE_LISTS)
+    except PlyElementParseError:  # some face is no triangle (or the file is cut short)
+        return PlyData.read(str(path))  # the general parser reads it or says what is wrong
+
+
 def read_ply(path: str | Path) -> Mesh:
     """Read a PLY mesh or point cloud (ASCII or binary; ScanNet, ScanNet++ and our own files)."""
     path = Path(path)
     if not path.is_file():
         raise InputError("mesh file not found", path)
     try:
-        ply = PlyData.read(str(path))
+        ply = _read_plydata(path)
     except Exception as exc:  # plyfile raises several unrelated types on bad files
         raise InputError(f"not a readable PLY file ({exc})", path) from None
     if "vertex" not in ply or ply["vertex"].count == 0:
@@ -80,14 +93,21 @@ def read_ply(path: str | Path) -> Mesh:
     if "face" in ply and ply["face"].count:
         face = ply["face"].data
         key = "vertex_indices" if "vertex_indices" in (face.dtype.names or ()) else face.dtype.names[0]
-        try:
-            faces = np.stack(list(face[key])).astype(np.int32).reshape(-1, 3)
-        except ValueError:
-            raise InputError("mesh faces are not all triangles", path) from None
+        faces = _triangles(face[key], path)
     try:
         return Mesh(vertices, faces, colors)
     except InputError as exc:
         raise InputError(str(exc), path) from None
+
+
+def _triangles(lists: np.ndarray, path: Path) -> np.ndarray:
+    """int32 Mx3 from a face list column: an M x 3 array (fast path) or M object arrays."""
+    if lists.dtype != object:
+        return np.ascontiguousarray(lists, dtype=np.int32).reshape(-1, 3)
+    try:
+        return np.stack(list(lists)).astype(np.int32).reshape(-1, 3)
+    except ValueError:
+        raise InputError("mesh faces are not all triangles", path) from None
 
 
 def write_ply(path: str | Path, mesh: Mesh, vertex_colors: np.ndarray | None = None) -> None:

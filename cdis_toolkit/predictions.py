@@ -24,7 +24,7 @@ import re
 import threading
 import warnings
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Collection, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -70,6 +70,9 @@ NPZ_FORMAT = "cdis-prediction/1"
 MASK_FOLDER = "pred_mask"
 NPZ_NAME = "prediction.npz"
 PLY_NAME = "instances.ply"
+INCOMPLETE_NAME = "INCOMPLETE"
+"""Written by a run into its output folder before it starts, removed when it has finished:
+a folder holding it has partial outputs and is not read as a prediction."""
 EVALUATION_OUTPUT = "semantic_instance_evaluation.txt"  # the official script's own output
 _NOT_PREDICTIONS = frozenset({EVALUATION_OUTPUT, "gt.txt"})  # text files that are no index
 SCANNETPP_MASK = "mesh_aligned_0.05_mask.txt"
@@ -94,8 +97,8 @@ class Prediction:
         if ids.size and (ids.min() < -1 or ids.max() >= scores.size):
             raise InputError(f"instance ids must lie in -1..{scores.size - 1} "
                              f"(one score per instance), got {ids.min()}..{ids.max()}")
-        if not np.isfinite(scores).all():
-            raise InputError("prediction scores must be finite")
+        if not np.isfinite(scores).all() or (scores < 0).any():
+            raise InputError("prediction scores must be finite and not negative")
         object.__setattr__(self, "instance_ids", ids)
         object.__setattr__(self, "scores", scores)
 
@@ -273,7 +276,11 @@ def read_prediction_index(path: str | Path, root: str | Path | None = None
     that folder). A mask listed twice keeps its first position and its last line's
     confidence (the official reader stores them in a dict keyed by path).
     """
-    path = Path(path)
+    return [(Path(mask), confidence) for mask, confidence in _index_entries(Path(path), root)]
+
+
+def _index_entries(path: Path, root: str | Path | None) -> list[tuple[str, float]]:
+    """:func:`read_prediction_index` with the mask files as strings (no Path per mask)."""
     folder = os.path.abspath(path.parent)
     base = os.path.abspath(root) if root is not None else folder
     try:
@@ -290,7 +297,7 @@ def read_prediction_index(path: str | Path, root: str | Path | None = None
             raise InputError(f"line {entry.line}: mask path {entry.relpath!r} points outside "
                              f"the prediction folder {base}", path)
         entries[mask] = entry.confidence
-    return [(Path(mask), confidence) for mask, confidence in entries.items()]
+    return list(entries.items())
 
 
 @dataclass(frozen=True, eq=False)
@@ -299,44 +306,49 @@ class BenchmarkPrediction:
 
     masks: sparse.csr_matrix
     scores: np.ndarray
-    files: tuple[Path, ...]
+    mask_files: tuple[str, ...]
+
+    @property
+    def files(self) -> tuple[Path, ...]:
+        return tuple(Path(name) for name in self.mask_files)
 
 
 _buffers = threading.local()
 
 
-def _read_into_buffer(path: Path, size: int) -> memoryview:
-    """Up to ``size`` bytes of ``path`` in this thread's reusable buffer (no allocation)."""
+def _read_binary_mask(path: str, num_vertices: int) -> np.ndarray | None:
+    """The fast path: indices of a file of exactly ``num_vertices`` ``0``/``1`` lines, read
+    into this thread's reusable buffer with plain system calls; None for any other file."""
+    size = 2 * num_vertices
     buffer = getattr(_buffers, "buffer", None)
-    if buffer is None or len(buffer) < size:
-        buffer = bytearray(size)
-        _buffers.buffer = buffer
+    if buffer is None or len(buffer) < size + 1:
+        buffer = _buffers.buffer = bytearray(size + 1)
     view = memoryview(buffer)
     try:
-        with open(path, "rb", buffering=0) as handle:
-            filled = 0
-            while filled < size:
-                count = handle.readinto(view[filled:size])
-                if not count:
-                    break
-                filled += count
+        fd = os.open(path, os.O_RDONLY)
     except FileNotFoundError:
         raise InputError("mask file not found", path) from None
+    try:
+        filled = 0
+        while filled <= size:  # one byte more than a binary mask has: longer files stop it
+            count = os.readv(fd, [view[filled:size + 1]])
+            if not count:
+                break
+            filled += count
     except IsADirectoryError:
-        raise InputError("mask file is a folder, not a file", path) from None
-    return view[:filled]
+        return None  # the general reader says so
+    finally:
+        os.close(fd)
+    return _binary_mask_indices(view[:filled], num_vertices) if filled <= size else None
 
 
-def _read_mask(path: Path, num_vertices: int) -> np.ndarray:
-    is_json = str(path).lower().endswith(".json")
+def _read_mask(path: str, num_vertices: int) -> np.ndarray:
+    is_json = path.lower().endswith(".json")
     if not is_json:
-        # fast path: a file of exactly num_vertices "0"/"1" lines, read without allocating
-        head = _read_into_buffer(path, 2 * num_vertices + 1)
-        if len(head) <= 2 * num_vertices:
-            fast = _binary_mask_indices(head, num_vertices)
-            if fast is not None:
-                return fast
-    data = _read_bytes(path, "mask file")
+        fast = _read_binary_mask(path, num_vertices)
+        if fast is not None:
+            return fast
+    data = _read_bytes(Path(path), "mask file")
     if is_json:
         try:
             rle = json.loads(data)
@@ -352,11 +364,12 @@ def read_benchmark_prediction(path: str | Path, num_vertices: int,
 
     Every mask must have ``num_vertices`` entries (an error names the file otherwise).
     """
-    entries = read_prediction_index(path, root)
+    entries = _index_entries(Path(path), root)
     pieces = [_read_mask(mask, num_vertices) for mask, _ in entries]
     lengths = np.array([p.size for p in pieces], np.int64)
     indptr = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-    indices = np.concatenate(pieces) if pieces else np.zeros(0, np.int64)
+    indices = (np.concatenate(pieces).astype(np.int32, copy=False) if pieces
+               else np.zeros(0, np.int32))
     matrix = sparse.csr_matrix((np.ones(indices.size, bool), indices, indptr),
                                shape=(len(entries), num_vertices))
     scores = np.array([c for _, c in entries], np.float64)
@@ -385,6 +398,11 @@ def _add(found: dict[str, PredictionSource], scene: str, kind: str, path: Path) 
 
 
 def _scan_prediction_folder(folder: Path, found: dict[str, PredictionSource]) -> None:
+    if (folder / INCOMPLETE_NAME).is_file():
+        warnings.warn(f"{folder}: incomplete output (a cdis segment run was interrupted or "
+                      "failed there); not evaluated - run cdis segment again", CdisWarning,
+                      stacklevel=3)
+        return
     for path in sorted(folder.glob("*.txt")):
         if path.name not in _NOT_PREDICTIONS and path.is_file():
             _add(found, path.stem, "txt", path)
@@ -409,15 +427,20 @@ def find_predictions(pred_dir: str | Path) -> dict[str, PredictionSource]:
         raise InputError("prediction folder not found", root)
     found: dict[str, PredictionSource] = {}
     _scan_prediction_folder(root, found)
-    for sub in sorted(p for p in root.iterdir() if p.is_dir() and p.name != MASK_FOLDER):
+    # hidden folders are the staging folders of runs in progress (cdis_toolkit.batch)
+    for sub in sorted(p for p in root.iterdir()
+                      if p.is_dir() and p.name != MASK_FOLDER and not p.name.startswith(".")):
         _scan_prediction_folder(sub, found)
     if not found:
         raise InputError(f"no predictions found (expected <scene>.txt or {NPZ_NAME})", root)
     return dict(sorted(found.items()))
 
 
-def find_ground_truth(gt_dir: str | Path) -> dict[str, Path]:
-    """GT files by scene: ``<dir>/<scene>.txt``, ``<dir>/<scene>/gt.txt``, or ``<dir>/gt.txt``."""
+def find_ground_truth(gt_dir: str | Path | Mapping[str, Path]) -> dict[str, Path]:
+    """GT files by scene: ``<dir>/<scene>.txt``, ``<dir>/<scene>/gt.txt``, or ``<dir>/gt.txt``;
+    a mapping of scene to GT file (the scenes of a dataset run) is taken as it is."""
+    if isinstance(gt_dir, Mapping):
+        return {scene: Path(path) for scene, path in sorted(gt_dir.items())}
     root = Path(gt_dir)
     if not root.is_dir():
         raise InputError("ground-truth folder not found", root)
@@ -502,18 +525,20 @@ def _load_one(scene: str, gt_path: Path, source: PredictionSource | None, pred_r
         raise InputError(str(exc), where) from None
 
 
-def load_scene_tables(pred_dir: str | Path, gt_dir: str | Path,
+def load_scene_tables(pred_dir: str | Path, gt_dir: str | Path | Mapping[str, Path],
                       protocol: str | Protocol = "scannet200", *, pred_format: str = "auto",
                       strict: bool = False, vertex_mask_dir: str | Path | None = None,
                       workers: int | None = None,
-                      progress: Callable[[int], None] | None = None) -> LoadedScenes:
+                      progress: Callable[[int], None] | None = None,
+                      scenes: Collection[str] | None = None) -> LoadedScenes:
     """Read a prediction folder and a GT folder and reduce each scene to a :class:`SceneTable`.
 
     ``pred_format``: ``auto`` (``prediction.npz`` where present, else the text format),
     ``npz`` or ``txt``. A prediction without GT is an error; GT without prediction is skipped
     (as the official script does) and listed, or with ``strict`` counted with no predictions.
     Scenes are read by ``workers`` threads (default: CPU count, at most 8); ``progress`` is
-    called with 1 after each scene.
+    called with 1 after each scene. ``scenes``: only these are read (the finished scenes of
+    a dataset run's output folder).
     """
     if pred_format not in ("auto", "npz", "txt"):
         raise InputError(f"unknown prediction format {pred_format!r} (auto, npz or txt)")
@@ -521,10 +546,14 @@ def load_scene_tables(pred_dir: str | Path, gt_dir: str | Path,
     pred_root = Path(pred_dir)
     predictions = find_predictions(pred_root)
     ground_truth = find_ground_truth(gt_dir)
+    if scenes is not None:
+        predictions = {s: p for s, p in predictions.items() if s in scenes}
+        ground_truth = {s: p for s, p in ground_truth.items() if s in scenes}
     orphans = [s for s in predictions if s not in ground_truth]
     if orphans:
         raise InputError(f"prediction for scene {orphans[0]} has no ground truth "
-                         f"({len(orphans)} such scene(s))", gt_dir)
+                         f"({len(orphans)} such scene(s))",
+                         None if isinstance(gt_dir, Mapping) else gt_dir)
     for scene, source in predictions.items():
         wanted = source.npz if pred_format == "npz" else source.txt if pred_format == "txt" else 1
         if wanted is None:

@@ -27,13 +27,13 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
-from scipy import sparse
-from scipy.sparse import csgraph
-from scipy.spatial import cKDTree
+
+if TYPE_CHECKING:  # scipy is imported by the point-cloud functions that use it
+    from scipy import sparse
 
 from cdis_toolkit.atomic import write_text
 from cdis_toolkit.errors import InputError
@@ -169,7 +169,8 @@ def mesh_superpoints(mesh: Mesh, k_thresh: float = 0.01, min_verts: int = 20) ->
     _check_params(k_thresh, min_verts)
     if len(mesh.faces) == 0:
         raise InputError("the mesh has no faces, so there is no mesh graph to segment; "
-                         "use the point-cloud backend (--backend pointcloud)")
+                         "use the point-cloud backend (--superpoints pointcloud in cdis "
+                         "segment, --backend pointcloud in cdis superpoints)")
     normals = vertex_normals(mesh.vertices, mesh.faces)
     a, b = mesh_edges(mesh.faces)
     weights = _edge_weights(mesh.vertices, normals, a, b)
@@ -192,6 +193,8 @@ def _neighbour_index(points: np.ndarray, neighbours: int) -> np.ndarray:
     k = min(int(neighbours), len(points) - 1)
     if k < 1:
         return np.arange(len(points), dtype=np.int64)[:, None]
+    from scipy.spatial import cKDTree
+
     _, index = cKDTree(points).query(points, k=k + 1, workers=-1)
     return np.asarray(index, np.int64).reshape(len(points), k + 1)
 
@@ -246,6 +249,9 @@ def estimate_normals(points: np.ndarray, neighbours: int = 12) -> np.ndarray:
 
 def _oriented_normals(points: np.ndarray, index: np.ndarray,
                       edges: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    from scipy import sparse
+    from scipy.sparse import csgraph
+
     n = len(points)
     if index.shape[1] < 3:
         return np.zeros((n, 3), np.float32)
@@ -273,6 +279,9 @@ def _forest_order(tree: sparse.csr_matrix, parts: int,
                   part_of: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Breadth-first order and predecessors (-1 at roots) of every tree of a forest, rooted
     at each tree's lowest-numbered point."""
+    from scipy import sparse
+    from scipy.sparse import csgraph
+
     roots = np.unique(part_of, return_index=True)[1]
     # One search from a virtual node joined to every root covers the whole forest at once.
     n = tree.shape[0]

@@ -82,8 +82,8 @@ def test_constant_score_is_reported(folders: tuple[Path, Path],
                                     capsys: pytest.CaptureFixture[str]) -> None:
     pred, gt = folders
     code, out, _ = cdis(capsys, "evaluate", "--pred", str(pred), "--gt", str(gt),
-                        "--constant-score", "--protocol", "cdis-paper")
-    assert code == 0 and "--constant-score" in out and "protocol: cdis-paper" in out
+                        "--constant-score", "--protocol", "scannet200")
+    assert code == 0 and "--constant-score" in out and "protocol: scannet200" in out
 
 
 def test_report_is_written(folders: tuple[Path, Path], tmp_path: Path,

@@ -1,14 +1,13 @@
 """The class-agnostic AP evaluator: hand-computed answers for every rule, a loop reference.
 
-The reference below is a plain transcription of the official algorithm (dicts and loops,
-as ``evaluate_semantic_instance.py`` is written), used to check the vectorised evaluator
-on random scenes. Hand-computed cases spell out the arithmetic in their comments.
+The reference (:mod:`tests.evaluation_reference`) is a plain transcription of the official
+algorithm (dicts and loops, as ``evaluate_semantic_instance.py`` is written), used to check
+the vectorised evaluator on random scenes. Hand-computed cases spell out the arithmetic in their comments.
 """
 
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -25,127 +24,9 @@ from cdis_toolkit.evaluation import (
     get_protocol,
     scene_table,
 )
+from tests.evaluation_reference import reference_ap, reference_for
 
 CHAIR, TABLE, WALL, FLOOR = 2, 4, 1, 3
-
-
-# --------------------------------------------------------------------------------------------
-# Reference: the official algorithm with loops
-
-
-def reference_ap(scenes, valid, fp_labels=None, min_size=100, constant=False):
-    """(AP, AP50, AP25, per-threshold APs) by the official algorithm, written with loops."""
-    overlaps = np.append(np.arange(0.5, 0.95, 0.05), 0.25)
-    valid = sorted(valid)
-    matches, key = [], 0
-    for gt, masks, confs in scenes:
-        gt = np.asarray(gt, np.int64)
-        gts = [{"id": int(v), "size": int((gt == v).sum()), "preds": []}
-               for v in np.unique(gt) if v != 0 and v // 1000 in valid]
-        void = ~np.isin(gt // 1000, valid)
-        penal = void & np.isin(gt // 1000, sorted(fp_labels)) if fp_labels else None
-        preds = []
-        for mask, conf in zip(masks, confs, strict=True):
-            mask = np.asarray(mask) != 0
-            size = int(mask.sum())
-            if size < min_size:
-                continue
-            pred = {"key": key, "size": size, "conf": 1.0 if constant else float(conf),
-                    "void": int((void & mask).sum()), "gts": []}
-            if penal is not None:
-                pred["penal"] = int((penal & mask).sum())
-            key += 1
-            for g in gts:
-                inter = int(((gt == g["id"]) & mask).sum())
-                if inter > 0:
-                    pred["gts"].append((g, inter))
-                    g["preds"].append((pred, inter))
-            preds.append(pred)
-        matches.append((gts, preds))
-    aps = []
-    for th in overlaps:
-        visited: set[int] = set()
-        y_true: list[float] = []
-        y_score: list[float] = []
-        hard_fn, has_gt, has_pred = 0, False, False
-        for gts, preds in matches:
-            eligible = [g for g in gts if g["id"] >= 1000 and g["size"] >= min_size]
-            has_gt = has_gt or bool(eligible)
-            has_pred = has_pred or bool(preds)
-            cur_true = [1.0] * len(eligible)
-            cur_score = [-math.inf] * len(eligible)
-            cur_match = [False] * len(eligible)
-            for i, g in enumerate(eligible):
-                found = False
-                for p, inter in g["preds"]:
-                    if p["key"] in visited:
-                        continue
-                    if inter / (g["size"] + p["size"] - inter) > th:
-                        if cur_match[i]:
-                            low = min(cur_score[i], p["conf"])
-                            cur_score[i] = max(cur_score[i], p["conf"])
-                            cur_true.append(0.0)
-                            cur_score.append(low)
-                            cur_match.append(True)
-                        else:
-                            found = True
-                            cur_match[i] = True
-                            cur_score[i] = p["conf"]
-                            visited.add(p["key"])
-                if not found:
-                    hard_fn += 1
-            for t, s, m in zip(cur_true, cur_score, cur_match, strict=True):
-                if m:
-                    y_true.append(t)
-                    y_score.append(s)
-            for p in preds:
-                if any(inter / (g["size"] + p["size"] - inter) > th for g, inter in p["gts"]):
-                    continue
-                if penal is not None:
-                    ignore = p["size"] - p["penal"]
-                else:
-                    ignore = p["void"]
-                    for g, inter in p["gts"]:
-                        if g["id"] < 1000:
-                            ignore += inter
-                        if g["size"] < min_size:
-                            ignore += inter
-                if ignore / p["size"] <= th:
-                    y_true.append(0.0)
-                    y_score.append(p["conf"])
-        if has_gt and has_pred and y_score:
-            scores, truth = np.array(y_score), np.array(y_true)
-            order = np.argsort(scores)
-            scores, truth = scores[order], truth[order]
-            cumsum = np.append(np.cumsum(truth), 0)
-            _, first = np.unique(scores, return_index=True)
-            precision = np.zeros(len(first) + 1)
-            recall = np.zeros(len(first) + 1)
-            total = cumsum[-2]
-            for j, index in enumerate(first):
-                before = cumsum[index - 1]
-                tp = total - before
-                fp = len(scores) - index - tp
-                precision[j] = float(tp) / (tp + fp)
-                recall[j] = float(tp) / (tp + before + hard_fn)
-            precision[-1], recall[-1] = 1.0, 0.0
-            widths = np.convolve(np.append(np.append(recall[0], recall), 0.0),
-                                 [-0.5, 0, 0.5], "valid")
-            aps.append(float(np.dot(precision, widths)))
-        elif has_gt:
-            aps.append(0.0)
-        else:
-            aps.append(math.nan)
-    values = np.array(aps)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        mean = float(np.nanmean(values[:9][None, :, None]))
-    return mean, values[0], values[9], values
-
-
-def _reference_for(scenes, protocol="scannet200", constant=False):
-    p = get_protocol(protocol)
-    return reference_ap(scenes, p.gt_labels, p.fp_labels, p.min_region_size, constant)
 
 
 # --------------------------------------------------------------------------------------------
@@ -167,7 +48,7 @@ def mask_of(gt_or_n, *ranges: tuple[int, int]) -> np.ndarray:
 
 def run(scenes, protocol="scannet200", **kwargs):
     result = evaluate(scenes, protocol, **kwargs)
-    ref = _reference_for(scenes, protocol, kwargs.get("constant_score", False))
+    ref = reference_for(scenes, protocol, kwargs.get("constant_score", False))
     np.testing.assert_array_equal([t.ap for t in result.thresholds], ref[3])
     assert result.ap == ref[0] or (math.isnan(result.ap) and math.isnan(ref[0]))
     return result
@@ -359,24 +240,6 @@ def test_label_of_prediction_is_irrelevant_and_instance_ids_work():
     assert evaluate([(gt, sparse.csr_matrix(np.stack([ids == 0, ids == 1])), [0.3, 0.7])]).ap == 1.0
 
 
-def test_cdis_paper_only_wall_counts_against_unmatched_predictions():
-    # P2: 600 wall + 400 of GT B (2000): official: void share 0.6 -> FP from 0.6 on;
-    # cdis-paper: ignore share (1000 - 600 wall) / 1000 = 0.4 -> FP from 0.5 on, not at 0.25.
-    # P3: 600 floor + 400 of B: official as P2; cdis-paper: no wall -> never an FP.
-    gt = layout((2001, 300), (1001, 600), (4001, 2000), (3001, 600))
-    p1 = mask_of(gt, (0, 300))
-    p2 = mask_of(gt, (300, 1300))
-    p3 = mask_of(gt, (2500, 3500))
-    official = run([(gt, np.stack([p1, p2, p3]), [0.9, 0.95, 0.97])], "scannet200")
-    paper = run([(gt, np.stack([p1, p2, p3]), [0.9, 0.95, 0.97])], "cdis-paper")
-    assert official.threshold(0.55).false_positives == 0
-    assert official.threshold(0.6).false_positives == 2
-    assert paper.threshold(0.25).false_positives == 0
-    assert [paper.threshold(t).false_positives for t in (0.5, 0.9)] == [1, 1]
-    assert paper.threshold(0.5).ignored == 1
-    assert paper.protocol.name == "cdis-paper" and "NOT the official" in paper.protocol.description
-
-
 def test_scannetpp_removes_masked_vertices_from_gt_and_predictions():
     # labels are ScanNet++ top-100 indices: 3 = table (an instance class), 0 = wall (not)
     gt = layout((3001, 300), (3002, 100), (0, 100))
@@ -402,7 +265,7 @@ def test_gt_groups_below_1000_are_not_instances():
                       mask_of(gt, (700, 1000)), mask_of(gt, (850, 1150))])
     scores = [0.9, 0.5, 0.7, 0.8]
     result = evaluate([(gt, masks, scores)], protocol)
-    assert result.num_gt == 1 and result.num_gt_small == 1
+    assert result.num_gt == 1 and result.num_gt_small == 0  # a group is no small instance
     # mask 3 lies on value 0: not void, so it is a false positive (ignore share 0)
     assert result.threshold(0.5).false_positives == 2  # masks 3 and 4 (4: 150 void of 300)
     ref = reference_ap([(gt, masks, scores)], {0, 2})
@@ -410,10 +273,10 @@ def test_gt_groups_below_1000_are_not_instances():
 
 
 def test_protocols_and_errors():
-    assert set(PROTOCOLS) == {"scannet200", "scannetpp", "cdis-paper"}
-    assert len(get_protocol("scannet200").gt_labels) == 198
-    assert {WALL, FLOOR}.isdisjoint(get_protocol("scannet200").gt_labels)
-    assert len(get_protocol("scannetpp").gt_labels) == 93
+    assert set(PROTOCOLS) == {"scannet200", "scannetpp", "all-instances", "cdis-paper"}
+    assert len(get_protocol("scannet200").gt_labels.listed) == 198
+    assert {WALL, FLOOR}.isdisjoint(get_protocol("scannet200").gt_labels.listed)
+    assert len(get_protocol("scannetpp").gt_labels.listed) == 93
     with pytest.raises(InputError, match="unknown evaluation protocol"):
         get_protocol("scannet")
     gt = layout((2001, 300))
@@ -478,14 +341,14 @@ def random_scene(rng: np.random.Generator, n_instances: int = 8, shared_scores: 
     return gt, masks, scores
 
 
-@pytest.mark.parametrize("protocol", ["scannet200", "cdis-paper"])
+@pytest.mark.parametrize("protocol", ["scannet200"])  # the others: tests/test_protocols.py
 def test_matches_loop_reference_on_random_scenes(protocol):
     rng = np.random.default_rng(7)
     for case in range(40):
         scenes = [random_scene(rng, int(rng.integers(1, 10)), shared_scores=case % 2 == 0)
                   for _ in range(int(rng.integers(1, 4)))]
         result = evaluate(scenes, protocol)
-        ref = _reference_for(scenes, protocol)
+        ref = reference_for(scenes, protocol)
         np.testing.assert_array_equal([t.ap for t in result.thresholds], ref[3], err_msg=str(case))
         assert result.ap == ref[0] or (math.isnan(result.ap) and math.isnan(ref[0]))
         assert result.ap50 == ref[1] or math.isnan(ref[1])
@@ -496,7 +359,7 @@ def test_matches_loop_reference_with_constant_score():
     rng = np.random.default_rng(11)
     scenes = [random_scene(rng, 9) for _ in range(3)]
     result = evaluate(scenes, constant_score=True)
-    assert result.ap == _reference_for(scenes, constant=True)[0]
+    assert result.ap == reference_for(scenes, constant=True)[0]
 
 
 def test_scene_table_is_small_and_counts_vertices():

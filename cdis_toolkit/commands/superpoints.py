@@ -6,14 +6,10 @@ import time
 from pathlib import Path
 
 import click
-import numpy as np
 
 from cdis_toolkit.commands.common import create_plugin, option_flag
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.hookspecs import SceneContext
-from cdis_toolkit.mesh import Mesh, read_ply
-from cdis_toolkit.scene import scene_name_of
-from cdis_toolkit.superpoints import write_segs_json
 
 
 def find_mesh(target: Path) -> tuple[Path, SceneContext, Path]:
@@ -28,6 +24,8 @@ def find_mesh(target: Path) -> tuple[Path, SceneContext, Path]:
         return target, SceneContext(target.stem, target.parent), target.with_suffix(".segs.json")
     if not target.is_dir():
         raise InputError("no such mesh file or scene folder", target)
+    from cdis_toolkit.scene import scene_name_of
+
     name = scene_name_of(target)
     for candidate in (target / "mesh.ply", target / f"{name}_vh_clean_2.ply"):
         if candidate.is_file():
@@ -45,9 +43,14 @@ def find_mesh(target: Path) -> tuple[Path, SceneContext, Path]:
 def superpoints(mesh_or_scene: Path, backend: str, options: tuple[str, ...],
                 out: Path | None) -> None:
     """Compute superpoints of MESH_OR_SCENE (a .ply or a scene folder) as a ScanNet segs.json."""
+    import numpy as np
+
+    from cdis_toolkit.mesh import read_ply
+    from cdis_toolkit.superpoints import write_segs_json
+
     plugin = create_plugin("superpoints", backend, options)
     mesh_path, context, default_out = find_mesh(mesh_or_scene)
-    mesh: Mesh = read_ply(mesh_path)
+    mesh = read_ply(mesh_path)
     start = time.perf_counter()
     try:
         segments = np.asarray(plugin.compute(mesh, context))

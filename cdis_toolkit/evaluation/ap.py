@@ -3,10 +3,11 @@
 The official ``evaluate_semantic_instance.py`` (run with every prediction in one class)
 defines the numbers; this module reproduces them bit for bit, vectorised:
 
-1. Per scene, once: the GT instances (distinct GT values whose label is a GT label of the
-   protocol, ascending), and one ``bincount`` over (prediction, GT column) pairs that gives
-   every prediction's size, its intersection with each GT instance, with void and with the
-   protocol's false-positive labels. That :class:`SceneTable` is all AP needs (a few KB).
+1. Per scene, once: the GT entries (distinct non-zero GT values whose label is a GT label
+   of the protocol, ascending), and one ``bincount`` over (prediction, GT column) pairs
+   that gives every prediction's size, its intersection with each GT entry and with void
+   (labels outside the protocol's valid class list). That :class:`SceneTable` is all AP
+   needs (a few KB).
 2. Per IoU threshold, the greedy matching over the small K x G IoU matrix: GT in ascending
    id order, each GT's candidates (IoU strictly above the threshold) in prediction order,
    skipping predictions already taken. The first candidate is the true positive; each later
@@ -15,8 +16,9 @@ defines the numbers; this module reproduces them bit for bit, vectorised:
    and one FP per other candidate. A prediction can be a candidate of two GT only below
    IoU 0.5; only those GT are walked one by one, the rest is vectorised.
 3. A prediction above the threshold with no GT at all is a false positive when the share
-   of it on void or on GT below ``min_region_size`` vertices is at most the threshold
-   (official rule), else it is ignored.
+   of it on void, plus its overlap with GT groups (values below 1000) and with GT below
+   ``min_region_size`` vertices, is at most the threshold (official rule), else it is
+   ignored.
 4. AP: all scenes pooled, one precision/recall point per unique score plus (P=1, R=0),
    integrated with the official step widths (not VOC interpolation); no GT gives NaN, GT but
    no prediction gives 0; AP is the mean over 0.50..0.90 (not 0.25).
@@ -86,8 +88,8 @@ class SceneInput:
 class SceneTable:
     """The overlap statistics of one scene that AP needs.
 
-    ``gt_ids``/``gt_sizes``: every GT instance of the protocol's labels (ascending ids,
-    sizes in vertices, small ones included). Predictions (only those of at least
+    ``gt_ids``/``gt_sizes``: every GT entry of the protocol's labels (ascending ids, sizes
+    in vertices, small ones and groups below 1000 included). Predictions (only those of at least
     ``min_region_size`` vertices, in input order): ``pred_sizes`` (vertices),
     ``pred_scores`` (float64), ``pred_ignored`` (vertices that do not count against the
     prediction when it matches nothing), ``intersections`` (int64 K x G, vertices).
@@ -113,6 +115,12 @@ class SceneTable:
     @property
     def num_gt(self) -> int:
         return int(np.count_nonzero(self.eligible))
+
+    @property
+    def num_gt_small(self) -> int:
+        """GT instances (id >= 1000) below ``min_region_size`` vertices: not matched."""
+        return int(np.count_nonzero((self.gt_sizes < self.min_region_size)
+                                    & (self.gt_ids >= 1000)))
 
     @property
     def num_predictions(self) -> int:
@@ -246,17 +254,6 @@ def _json_float(value: float) -> float | None:
 # Per scene: the overlap table
 
 
-def _in_labels(labels: np.ndarray, wanted: np.ndarray) -> np.ndarray:
-    """Bool per entry of ``labels`` (int64): is it one of the sorted int64 ``wanted``?"""
-    if not wanted.size:
-        return np.zeros(labels.shape, bool)
-    low, span = int(wanted[0]), int(wanted[-1] - wanted[0])
-    table = np.zeros(span + 2, bool)  # the last slot stands for "out of range"
-    table[wanted - low] = True
-    index = (labels - low).view(np.uint64)  # below low wraps around to huge values
-    return table[np.minimum(index, span + 1)]
-
-
 def _distinct(values: np.ndarray, removed: np.ndarray | None
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Distinct values ascending, each entry's index among them, and their counts.
@@ -282,29 +279,28 @@ def _distinct(values: np.ndarray, removed: np.ndarray | None
 
 
 def _gt_columns(gt: np.ndarray, protocol: Protocol, removed: np.ndarray | None
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per vertex, its column of the scene table; the GT instance ids and sizes.
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per vertex, its column of the scene table; the GT entries' ids, sizes and void flags.
 
-    Columns: 0..G-1 the GT instances (ascending id), G void, G+1 void of the protocol's
-    false-positive labels, G+2 removed vertices, G+3 vertices of a GT label that belong to
-    no instance (value 0 when a protocol counts label 0: neither void nor GT, as in the
-    official script). Labels are looked at once per distinct GT value, not per vertex.
+    Columns: 0..G-1 the GT entries (ascending id), G void, G+1 removed vertices, G+2
+    vertices of a valid label that belong to no entry (value 0 when a protocol counts
+    label 0 valid: neither GT nor void, as in the official script). An entry whose label is
+    not valid (``cdis-paper``) keeps its own column; its void flag says that its vertices
+    are void as well. Labels are looked at once per distinct GT value, not per vertex.
     """
     values, index, counts = _distinct(gt, removed)
     labels = values // 1000
-    valid = _in_labels(labels, protocol.label_array)
-    is_gt = valid & (values != 0)
-    gt_ids, gt_sizes = values[is_gt], counts[is_gt]
+    valid = protocol.non_void_labels.mask(labels)
+    is_gt = protocol.gt_labels.mask(labels) & (values != 0)
+    gt_ids, gt_sizes, gt_void = values[is_gt], counts[is_gt], ~valid[is_gt]
     num_gt = len(gt_ids)
     lookup = np.full(len(values), num_gt, np.int64)
     lookup[is_gt] = np.arange(num_gt)
-    lookup[valid & ~is_gt] = num_gt + 3
-    if protocol.fp_label_array is not None:
-        lookup[~is_gt & _in_labels(labels, protocol.fp_label_array)] = num_gt + 1
+    lookup[valid & ~is_gt] = num_gt + 2
     column = lookup[index]
     if removed is not None:
-        column[removed] = num_gt + 2
-    return column, gt_ids, gt_sizes
+        column[removed] = num_gt + 1
+    return column, gt_ids, gt_sizes, gt_void
 
 
 def _as_gt(gt: np.ndarray) -> np.ndarray:
@@ -401,22 +397,20 @@ def scene_table(gt: np.ndarray, prediction: PredictionLike, protocol: str | Prot
     removed = (_removed_vertices(masked_vertices, num_vertices)
                if protocol.removes_masked_vertices else None)
 
-    column, gt_ids, gt_sizes = _gt_columns(gt, protocol, removed)
+    column, gt_ids, gt_sizes, gt_void = _gt_columns(gt, protocol, removed)
     num_gt = len(gt_ids)
-    void, penal, gone = num_gt, num_gt + 1, num_gt + 2  # the extra columns, see _gt_columns
-    width = num_gt + 4
+    void, gone = num_gt, num_gt + 1  # the extra columns, see _gt_columns
+    width = num_gt + 3
     counts = np.bincount(rows * width + column[vertices], minlength=count * width)
     counts = counts.reshape(count, width).astype(np.int64, copy=False)
     sizes = counts.sum(axis=1) - counts[:, gone]
     big = sizes >= protocol.min_region_size
     inter = np.ascontiguousarray(counts[big, :num_gt])
-    if protocol.fp_label_array is None:
-        # official: void overlap, plus overlap with GT "groups" (id < 1000) and with small GT,
-        # each added once per reason as the official loop does
-        weight = (gt_ids < 1000).astype(np.int64) + (gt_sizes < protocol.min_region_size)
-        ignored = counts[big, void] + counts[big, penal] + inter @ weight
-    else:
-        ignored = sizes[big] - counts[big, penal]
+    # the official ignored area: void, plus overlap with GT "groups" (id < 1000), with small
+    # GT and with GT entries on void labels, each added once per reason as the official loop
+    weight = ((gt_ids < 1000).astype(np.int64) + (gt_sizes < protocol.min_region_size)
+              + gt_void)
+    ignored = counts[big, void] + inter @ weight
     return SceneTable(name, protocol.name, num_vertices, gt_ids, gt_sizes, sizes[big],
                       values[big], ignored.astype(np.int64), inter,
                       int(np.count_nonzero(~big)), protocol.min_region_size)
@@ -557,9 +551,11 @@ def evaluate_tables(tables: Sequence[SceneTable], protocol: str | Protocol = "sc
                     ) -> EvaluationResult:
     """AP over scenes already reduced with :func:`scene_table` (the same protocol).
 
-    ``constant_score`` re-scores every prediction 1.0 (as peers report it).
+    ``constant_score`` re-scores every prediction 1.0 (as peers report it); a protocol with
+    ``constant_score`` (``cdis-paper``) always does.
     """
     protocol = get_protocol(protocol)
+    constant_score = constant_score or protocol.constant_score
     tables = list(tables)  # per-scene results are computed later from this snapshot
     for table in tables:
         if table.protocol != protocol.name:
@@ -584,7 +580,7 @@ def evaluate_tables(tables: Sequence[SceneTable], protocol: str | Protocol = "sc
 
     return EvaluationResult(
         protocol, ap, ap50, ap25, tuple(results), len(tables),
-        sum(t.num_gt for t in tables), sum(len(t.gt_ids) - t.num_gt for t in tables),
+        sum(t.num_gt for t in tables), sum(t.num_gt_small for t in tables),
         sum(t.num_predictions for t in tables), sum(t.num_dropped for t in tables),
         scene_results, constant_score, tuple(notes))
 
@@ -594,7 +590,7 @@ def _scene_result(table: SceneTable, outcomes: Sequence[_Outcome], thresholds: S
     aps = [_average_precision(o.tp, o.fp, o.false_negatives, table.num_gt > 0,
                               table.num_predictions > 0)[0] for o in outcomes]
     ap, ap50, ap25 = _averages(aps, thresholds)
-    return SceneResult(table.name, table.num_gt, len(table.gt_ids) - table.num_gt,
+    return SceneResult(table.name, table.num_gt, table.num_gt_small,
                        table.num_predictions, table.num_dropped, ap, ap50, ap25)
 
 

@@ -193,9 +193,9 @@ def parse_prediction_index(text: str, source: Source = None) -> list[IndexLine]:
         except (ValueError, OverflowError):
             raise InputError(f"line {number}: label and confidence must be numbers, got "
                              f"{line.strip()[:80]!r}", source) from None
-        if not math.isfinite(confidence):
-            raise InputError(f"line {number}: confidence must be finite, got {conf_text!r}",
-                             source)
+        if not math.isfinite(confidence) or confidence < 0:
+            raise InputError(f"line {number}: confidence must be a finite number >= 0, got "
+                             f"{conf_text!r}", source)
         entries.append(IndexLine(relpath, label, confidence, number))
     return entries
 

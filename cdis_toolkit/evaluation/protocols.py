@@ -1,7 +1,11 @@
-"""Evaluation protocols: which ground-truth labels are instances, which vertices are void.
+"""Evaluation protocols: which ground-truth values are instances, which vertices are void.
 
 Every result names its protocol, because the same predictions score differently under
-different label sets and void rules. Three are built in:
+different label sets and void rules. The GT encoding is ScanNet's: one int per vertex,
+``label * 1000 + instance``, 0 = unannotated; a *label* is ``value // 1000``. A protocol
+says which labels' values are GT instances, and which labels are *valid* (every vertex of
+another label is void). Matching, false positives and the AP integral are the official
+ScanNet rules for all of them (:mod:`cdis_toolkit.evaluation.ap`). Four are built in:
 
 ``scannet200``
     GT instances of the 198 ScanNet200 classes other than wall (1) and floor (3); wall,
@@ -14,23 +18,33 @@ different label sets and void rules. Three are built in:
     ScanNet++ toolkit writes them. The vertices listed in a scene's mesh mask file
     (``mesh_aligned_0.05_mask.txt``) are removed from GT and predictions before anything is
     counted.
+``all-instances``
+    Every annotated instance is GT (every value >= 1000, whatever its label); only
+    unannotated vertices (0) and values below 1000 are void. This is the official ScanNet
+    evaluator run with every label in its valid class list, for data without ScanNet200
+    labels (a user's own annotated mesh).
 ``cdis-paper``
-    The GT of ``scannet200``, but an unmatched prediction is a false positive only through
-    its wall vertices: it counts when at least ``1 - threshold`` of it lies on wall (label
-    1), otherwise it is ignored. This is the convention of the released CDIS code, which
-    makes AP close to recall; it exists to reproduce the published numbers and is always
-    labelled as such.
-
-The GT encoding is ScanNet's: one int per vertex, ``label * 1000 + instance``, 0 = unannotated.
+    The class-agnostic mode of the released CDIS evaluator
+    (``evaluation/run_class_agnostic_eval.py``), to reproduce the published numbers: every
+    non-zero GT value is a GT entry (wall, floor and every other label included; values
+    below 1000 are never matched), the valid class list is ``[1]`` so every vertex whose
+    label is not wall is void, and every prediction is scored 1.0 (our scores are ignored).
+    An unmatched prediction is then a false positive only when it lies mostly on wall.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
-import numpy as np
+import math
+import numbers
+from collections.abc import Iterable
+from dataclasses import dataclass
+from functools import cached_property
+from typing import TYPE_CHECKING, Any
 
 from cdis_toolkit.errors import InputError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = [
     "MIN_REGION_SIZE",
@@ -39,12 +53,27 @@ __all__ = [
     "SCANNETPP_CLASSES",
     "SCANNETPP_INSTANCE_CLASS_IDS",
     "THRESHOLDS",
+    "Labels",
     "Protocol",
     "get_protocol",
 ]
 
-THRESHOLDS: tuple[float, ...] = tuple(float(t) for t in np.append(np.arange(0.5, 0.95, 0.05), 0.25))
-"""IoU thresholds in the official order, computed exactly as the official script does
+
+def _official_thresholds() -> tuple[float, ...]:
+    """``np.append(np.arange(0.5, 0.95, 0.05), 0.25)`` without importing numpy.
+
+    numpy's float ``arange`` has ``ceil((stop - start) / step)`` values: ``start``,
+    ``start + step``, then ``start + i * ((start + step) - start)``; the same float64
+    operations give the same bits (the tests compare with numpy).
+    """
+    start, step, stop = 0.5, 0.05, 0.95
+    delta = (start + step) - start
+    count = math.ceil((stop - start) / step)
+    return (start, start + step, *(start + i * delta for i in range(2, count)), 0.25)
+
+
+THRESHOLDS: tuple[float, ...] = _official_thresholds()
+"""IoU thresholds in the official order, the floats of the official script
 (``np.append(np.arange(0.5, 0.95, 0.05), 0.25)``), so 0.6 is 0.6000000000000001 etc.; a match
 needs IoU strictly greater than the threshold."""
 
@@ -96,41 +125,105 @@ wall, ceiling, floor, shower wall, kitchen counter, electrical duct and papers."
 
 
 @dataclass(frozen=True)
+class Labels:
+    """A set of semantic labels (``gt // 1000``): those ``listed``, or every label >= ``start``.
+
+    ``Labels.of({2, 4})`` lists two labels; ``Labels(start=1)`` is every annotated label;
+    ``Labels()`` every label, 0 included.
+    """
+
+    listed: frozenset[int] | None = None
+    start: int = 0
+
+    @classmethod
+    def of(cls, labels: Labels | Iterable[int]) -> Labels:
+        """``labels`` as a :class:`Labels` (an iterable of ints becomes a listed set)."""
+        return labels if isinstance(labels, Labels) else cls(frozenset(int(x) for x in labels))
+
+    def __contains__(self, label: object) -> bool:
+        if not isinstance(label, numbers.Integral):  # int, numpy integer
+            return False
+        value = int(label)
+        return value in self.listed if self.listed is not None else value >= self.start
+
+    @cached_property
+    def array(self) -> np.ndarray | None:
+        """The listed labels, sorted, as int64 (None for an open-ended set)."""
+        import numpy as np
+
+        return None if self.listed is None else np.array(sorted(self.listed), np.int64)
+
+    def mask(self, labels: np.ndarray) -> np.ndarray:
+        """Bool per entry of the int64 array ``labels``: is it in the set?"""
+        import numpy as np
+
+        wanted = self.array
+        if wanted is None:
+            return labels >= self.start
+        if not wanted.size:
+            return np.zeros(labels.shape, bool)
+        low, span = int(wanted[0]), int(wanted[-1] - wanted[0])
+        table = np.zeros(span + 2, bool)  # the last slot stands for "out of range"
+        table[wanted - low] = True
+        index = (labels - low).view(np.uint64)  # below low wraps around to huge values
+        return table[np.minimum(index, span + 1)]
+
+    def summary(self) -> str:
+        """A few words: "198 labels", "every label >= 1", "labels [1]"."""
+        if self.listed is None:
+            return "every label" if self.start <= 0 else f"every label >= {self.start}"
+        if len(self.listed) <= 5:
+            return f"labels {sorted(self.listed)}"
+        return f"{len(self.listed)} labels"
+
+
+@dataclass(frozen=True)
 class Protocol:
     """A named label set and void rule of the class-agnostic ScanNet evaluation.
 
-    ``gt_labels``: semantic labels (``gt // 1000``) whose instances are ground truth; every
-    vertex of another label is void. ``fp_labels``: None for the official false-positive
-    rule (an unmatched prediction is ignored when more than ``threshold`` of it lies on void
-    or on GT below ``min_region_size`` vertices); otherwise only vertices of these labels
-    count against an unmatched prediction (the ``cdis-paper`` convention).
+    ``gt_labels``: labels whose non-zero values are GT entries (as the official
+    ``get_instances``; entries below 1000 are "groups", never matched, and entries below
+    ``min_region_size`` vertices are not matched either). ``valid_labels``: the valid class
+    list; every vertex of another label is void (default: ``gt_labels``). A GT entry may
+    itself lie on void labels (``cdis-paper``): its vertices then count as void too, as in
+    the official loop. Either may be given as an iterable of ints or as :class:`Labels`.
     ``removes_masked_vertices``: the scene's vertex mask is removed before evaluation
-    (ScanNet++). ``min_region_size`` in vertices; ``thresholds`` in the official order.
+    (ScanNet++). ``constant_score``: every prediction is scored 1.0, whatever its score.
+    ``min_region_size`` in vertices; ``thresholds`` in the official order.
     """
 
     name: str
     description: str
-    gt_labels: frozenset[int]
-    fp_labels: frozenset[int] | None = None
+    gt_labels: Labels
+    valid_labels: Labels | None = None
     removes_masked_vertices: bool = False
+    constant_score: bool = False
     min_region_size: int = MIN_REGION_SIZE
     thresholds: tuple[float, ...] = THRESHOLDS
-    label_array: np.ndarray = field(init=False, repr=False, compare=False)
-    fp_label_array: np.ndarray | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "label_array", np.array(sorted(self.gt_labels), np.int64))
-        fp = None if self.fp_labels is None else np.array(sorted(self.fp_labels), np.int64)
-        object.__setattr__(self, "fp_label_array", fp)
+        object.__setattr__(self, "gt_labels", Labels.of(self.gt_labels))
+        if self.valid_labels is not None:
+            object.__setattr__(self, "valid_labels", Labels.of(self.valid_labels))
 
-    def to_dict(self) -> dict[str, object]:
-        """JSON-ready summary: name, description, label counts and rule."""
+    @property
+    def non_void_labels(self) -> Labels:
+        """The valid class list: ``valid_labels``, or ``gt_labels`` when not given."""
+        return self.gt_labels if self.valid_labels is None else self.valid_labels
+
+    @property
+    def label_array(self) -> np.ndarray | None:
+        """The GT labels, sorted int64, or None when every label (from some start) is GT."""
+        return self.gt_labels.array
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary: name, description, label sets and rules."""
         return {
             "name": self.name,
             "description": self.description,
-            "num_gt_labels": len(self.gt_labels),
-            "false_positive_rule": "official" if self.fp_labels is None
-            else f"only labels {sorted(self.fp_labels)} count against unmatched predictions",
+            "gt_labels": self.gt_labels.summary(),
+            "valid_labels": self.non_void_labels.summary(),
+            "constant_score": self.constant_score,
             "removes_masked_vertices": self.removes_masked_vertices,
             "min_region_size": self.min_region_size,
             "thresholds": [round(t, 2) for t in self.thresholds],
@@ -144,22 +237,30 @@ PROTOCOLS: dict[str, Protocol] = {
         "scannet200",
         "ScanNet200 class-agnostic: GT = instances of the 198 classes other than wall and "
         "floor; wall, floor, unannotated and other labels void (Open3DIS/Mask3D convention)",
-        _SCANNET200_OBJECTS,
+        Labels.of(_SCANNET200_OBJECTS),
     ),
     "scannetpp": Protocol(
         "scannetpp",
         "ScanNet++ class-agnostic: GT = instances of the 93 instance classes of the top-100 "
         "benchmark; other labels void; the scene's masked vertices removed",
-        frozenset(SCANNETPP_INSTANCE_CLASS_IDS),
+        Labels.of(SCANNETPP_INSTANCE_CLASS_IDS),
         removes_masked_vertices=True,
+    ),
+    "all-instances": Protocol(
+        "all-instances",
+        "every annotated instance is GT (every value >= 1000, any label); only unannotated "
+        "vertices (0) and values below 1000 are void (official rules, every label valid)",
+        Labels(start=1),
     ),
     "cdis-paper": Protocol(
         "cdis-paper",
-        "CDIS released-code convention (reproduces the published numbers, NOT the official "
-        "benchmark): ScanNet200 GT, but only wall vertices make an unmatched prediction a "
-        "false positive, so AP is close to recall",
-        _SCANNET200_OBJECTS,
-        fp_labels=frozenset({WALL}),
+        "released CDIS evaluator, class-agnostic mode (reproduces the published numbers, NOT "
+        "the official benchmark): every instance is GT, wall and floor included, but only "
+        "wall vertices are not void, so only predictions lying mostly on wall can be false "
+        "positives; every prediction scored 1.0 (our scores are ignored)",
+        Labels(start=0),
+        valid_labels=Labels.of({WALL}),
+        constant_score=True,
     ),
 }
 

@@ -1,0 +1,49 @@
+"""Run a GIL-free kernel over index ranges on a few threads.
+
+The heavy loops of the core are plain (serial) numba kernels compiled with ``nogil=True``
+that process the items ``first..last-1`` of a batch (frames, frame pairs) and write only
+their own rows of preallocated outputs. :func:`for_chunks` cuts the batch into contiguous
+ranges and runs them on a thread pool, so the work uses every core like numba's
+``parallel=True`` would, while each kernel compiles several times faster (the parallel
+lowering of numba costs seconds per kernel on a first run). The result does not depend on
+the number of threads, since every item is computed by exactly one call.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+
+__all__ = ["for_chunks", "thread_count"]
+
+_CHUNKS_PER_THREAD = 4  # a few ranges per thread even out uneven items
+
+
+def thread_count() -> int:
+    """Threads for the kernels: the CPUs this process may use (``NUMBA_NUM_THREADS`` caps)."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cpus = os.cpu_count() or 1
+    limit = os.environ.get("NUMBA_NUM_THREADS", "")
+    return max(1, min(cpus, int(limit)) if limit.isdigit() and int(limit) > 0 else cpus)
+
+
+def for_chunks(count: int, work: Callable[[int, int], None]) -> None:
+    """Call ``work(first, last)`` for contiguous ranges covering ``0..count-1``, on threads.
+
+    ``work`` must release the GIL (a ``nogil`` numba kernel) and write only the outputs of
+    its own range. With one thread, or one item, it runs in the calling thread.
+    """
+    threads = min(thread_count(), count)
+    if threads <= 1:
+        if count:
+            work(0, count)
+        return
+    pieces = min(count, threads * _CHUNKS_PER_THREAD)
+    bounds = [count * i // pieces for i in range(pieces + 1)]
+    ranges = [(bounds[i], bounds[i + 1]) for i in range(pieces) if bounds[i + 1] > bounds[i]]
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        for future in [pool.submit(work, a, b) for a, b in ranges]:
+            future.result()
