@@ -10,11 +10,15 @@ nav:
   - Quick start: index.md
   - Concepts: concepts.md
   - Datasets and your own data: datasets.md
+  - "Your own RGB-D data: RTAB-Map, TUM, 7-Scenes, plain folders": own-data.md
   - 2D masks: masks.md
   - Superpoints: superpoints.md
   - The method: method.md
   - Commands: commands.md
+  - Whole datasets and clusters: cluster.md
   - Evaluation: evaluation.md
+  - Errors and odd inputs: errors.md
+  - Error anatomy and oracle: anatomy.md
   - Benchmarks: benchmarks.md
   - Writing a plugin:
       - Plugin author's guide: plugins.md

@@ -34,7 +34,7 @@ def bench(session: nox.Session) -> None:
     session.install("-e", ".[test]")
     for script in ("bench_core.py", "bench_eval.py", "bench_superpoints.py", "bench_masks.py",
                    "bench_startup.py", "bench_read_ply.py", "bench_superpoints_process.py",
-                   "bench_demo.py"):
+                   "bench_demo.py", "bench_batch.py"):
         session.run("python", f"benchmarks/{script}", *session.posargs)
 
 

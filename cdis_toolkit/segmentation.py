@@ -18,6 +18,7 @@ import json
 import os
 import platform
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -40,8 +41,8 @@ from cdis_toolkit.masks import (
 )
 from cdis_toolkit.mesh import Mesh
 from cdis_toolkit.options import split_pairs
-from cdis_toolkit.progress import Progress
-from cdis_toolkit.scene import Intrinsics, Scene, read_scene
+from cdis_toolkit.progress import Progress, Relay
+from cdis_toolkit.scene import CdisWarning, Intrinsics, Scene, check_color_sizes, read_scene
 from cdis_toolkit.superpoints import read_segs_json, write_segs_json
 
 if TYPE_CHECKING:
@@ -111,7 +112,9 @@ class SegmentOutcome:
     def summary(self) -> str:
         """One line for the terminal."""
         c = self.counts
-        return (f"{self.scene}: {self.num_instances} instances from {c['masks']} masks in "
+        used = (f"{c['masks']} of {c['masks_input']}" if c.get("masks_input", c["masks"])
+                != c["masks"] else f"{c['masks']}")
+        return (f"{self.scene}: {self.num_instances} instances from {used} masks in "
                 f"{self.frames} frames ({c['tracks']} tracks, {c['identities']} after merging), "
                 f"core {self.core_timings['total']:.2f} s, total {self.timings['total']:.1f} s "
                 f"-> {self.out}")
@@ -168,10 +171,10 @@ def _label_maps(scene: Scene, provider: Any, cache_dir: Path | None, out: np.nda
     with progress.stage("masks", len(scene.frames)) as advance:
         for first in range(0, len(scene.frames), MASK_CHUNK):
             part = dataclasses.replace(scene, frames=scene.frames[first:first + MASK_CHUNK])
-            for offset, labels in enumerate(load_or_compute_masks(part, provider, cache_dir)):
+            for offset, labels in enumerate(load_or_compute_masks(part, provider, cache_dir,
+                                                                  Relay(advance))):
                 out[start + offset] = _resample(labels, sampler, shape)
             start += len(part.frames)
-            advance(len(part.frames))
     if cache_dir is not None and (cache_dir / SCORES_FILE).is_file():
         # chunked calls leave scores.json ordered by chunk; restore the scene's frame order
         scores_path = cache_dir / SCORES_FILE
@@ -221,18 +224,102 @@ def load_superpoints(mesh: Mesh, backend: Any, backend_name: str, options: dict[
     return segments, False
 
 
+def _check_vertices(mesh: Mesh, scene_dir: Path) -> None:
+    bad = int(np.count_nonzero(~np.isfinite(mesh.vertices).all(axis=1)))
+    if bad:
+        raise InputError(f"mesh has {bad} vertices with non-finite (NaN or inf) coordinates; "
+                         "CDIS needs every vertex in space", scene_dir / "mesh.ply")
+
+
+# --------------------------------------------------------------------------------------------
+# What reached the mesh
+
+
+def count_lines(counts: Mapping[str, int]) -> list[str]:
+    """The core's counts (:attr:`CoreResult.counts`) as a few lines for ``-v``."""
+    c = dict(counts)
+    if "masks_input" not in c:
+        return [f"counts: {c}"]
+    return [
+        f"label maps: {c['masks_input']} masks, {c['masks']} used; dropped "
+        f"{c['masks_dropped_small']} small, {c['masks_dropped_border']} at the border, "
+        f"{c['masks_dropped_thin']} with no pixel on the tracking grid",
+        f"frames: {c['frames']}, {c['frames_without_depth']} without valid depth, "
+        f"{c['frames_without_mesh']} seeing no mesh vertex; {c['masks_unassociated']} used "
+        f"masks never land on a superpoint",
+        f"tracks {c['tracks']} ({c['tracks_dropped_short']} too short), associations "
+        f"{c['associations']} ({c['associations_kept']} kept), identities "
+        f"{c['identities']}, instances {c['instances']} ({c['instances_dropped_small']} "
+        "too small)",
+    ]
+
+
+def _masks_place(scene: Scene, masks_name: str, config: SegmentConfig,
+                 cache_dir: Path | None) -> Path | None:
+    if cache_dir is not None:
+        return cache_dir
+    folder = config.mask_options.get("dir")
+    return Path(folder) if folder else (scene.root / "masks" if scene.root else None)
+
+
+def check_coverage(counts: Mapping[str, int], scene: Scene, masks_name: str,
+                   config: SegmentConfig, cache_dir: Path | None = None) -> None:
+    """Warn about frames and masks that never reached the mesh; raise when nothing did.
+
+    The error names the first cause that explains an empty result: no valid depth at all,
+    no masks, no camera seeing the mesh, or masks that cover no superpoint.
+    """
+    if "masks_input" not in counts:
+        return
+    root = scene.root if scene.root is not None else Path(scene.name)
+    frames, no_depth, no_mesh = (counts["frames"], counts["frames_without_depth"],
+                                 counts["frames_without_mesh"])
+    if no_depth == frames:
+        raise InputError(f"no frame has valid depth (all {frames} depth images are zero "
+                         "everywhere, or depth_scale is wrong): nothing can be placed on the "
+                         "mesh", root / "depth")
+    if counts["masks_input"] == 0:
+        raise InputError(f"the {masks_name} masks are empty in all {frames} frames: nothing "
+                         "to segment", _masks_place(scene, masks_name, config, cache_dir))
+    if no_depth + no_mesh == frames:
+        raise InputError(f"no camera sees the mesh: in all {frames} frames no vertex lies in "
+                         "view at the measured depth (poses far from the mesh, not "
+                         "camera-to-world, or not OpenCV axes?)", root / "pose")
+    if counts["associations"] == 0:
+        raise InputError(f"none of the {counts['masks']} used masks lands on a superpoint of "
+                         "the mesh (masks of another scene, or of another resolution?)",
+                         _masks_place(scene, masks_name, config, cache_dir))
+    if no_depth:
+        warnings.warn(f"{root / 'depth'}: {no_depth} of {frames} frames have no valid depth "
+                      "(zero everywhere); their masks cannot be placed on the mesh",
+                      CdisWarning, stacklevel=2)
+    if no_mesh:
+        warnings.warn(f"{root / 'pose'}: {no_mesh} of {frames} frames see no mesh vertex at "
+                      "their measured depth (pose far from the mesh?); their masks are unused",
+                      CdisWarning, stacklevel=2)
+    if 2 * counts["masks_unassociated"] > counts["masks"]:
+        warnings.warn(f"{counts['masks_unassociated']} of {counts['masks']} used masks never "
+                      "land on a superpoint of the mesh", CdisWarning, stacklevel=2)
+
+
 # --------------------------------------------------------------------------------------------
 # Outputs
 
 
 def write_preview(path: Path, mesh: Mesh, instance_ids: np.ndarray,
-                  ground_truth: np.ndarray | None) -> Path:
-    """Picture of the result: mesh | ground truth (scannet200 instances) | prediction."""
+                  ground_truth: np.ndarray | None, poses: np.ndarray | None = None) -> Path:
+    """Picture of the result: mesh | ground truth (scannet200 instances) | prediction, with a
+    legend; instances are counted as ``cdis evaluate --protocol scannet200`` counts them.
+    The world's up direction comes from the camera ``poses`` (Nx4x4), else the mesh."""
     from cdis_toolkit.evaluation import get_protocol
     from cdis_toolkit.render import preview_image, write_png
+    from cdis_toolkit.up_axis import detect_up
 
-    labels = get_protocol("scannet200").label_array if ground_truth is not None else None
-    return write_png(path, preview_image(mesh, instance_ids, ground_truth, labels))
+    protocol = get_protocol("scannet200")
+    labels = protocol.label_array if ground_truth is not None else None
+    return write_png(path, preview_image(mesh, instance_ids, ground_truth, labels,
+                                         min_vertices=protocol.min_region_size, legend=True,
+                                         up=detect_up(mesh, poses)))
 
 
 def _versions() -> dict[str, str]:
@@ -288,9 +375,18 @@ def segment_scene_dir(scene_dir: Path, out: Path, config: SegmentConfig,
     backend = _create("superpoints", config.superpoints, config.superpoint_options)
     scene = read_scene(scene_dir)
     if not scene.frames:
-        raise InputError("scene has no frame with a valid pose", scene_dir)
+        raise InputError("no frame has a valid pose (every pose has a non-finite entry)",
+                         scene_dir / "pose")
     mesh = scene.mesh()
+    _check_vertices(mesh, scene_dir)
+    check_color_sizes(scene)
+    ground_truth = scene.ground_truth() if config.preview else None  # checked before any work
     timings["read_scene"] = time.perf_counter() - started
+    progress.detail(f"{scene.name}: {len(scene.frames)} frames, {mesh.num_vertices} vertices, "
+                    f"masks {masks_name} {dict(config.mask_options)}, superpoints "
+                    f"{config.superpoints} {dict(config.superpoint_options)}, preset "
+                    f"{config.preset}", 2)
+    progress.detail(f"parameters: {config.params.to_dict()}", 2)
     if config.masks is None:
         progress.note(f"{scene.name}: masks from {masks_name} (name another with --masks)")
 
@@ -307,8 +403,14 @@ def segment_scene_dir(scene_dir: Path, out: Path, config: SegmentConfig,
     clock = time.perf_counter()
     progress.note("superpoints ...")
     superpoint_options = dict(config.superpoint_options)
-    segments, reused = load_superpoints(mesh, backend, config.superpoints, superpoint_options,
-                                        SceneContext(scene.name, scene.root), out / SEGS_FILE)
+    try:
+        segments, reused = load_superpoints(mesh, backend, config.superpoints,
+                                            superpoint_options,
+                                            SceneContext(scene.name, scene.root), out / SEGS_FILE)
+    except InputError as exc:  # a backend's complaint about the mesh names no file
+        if exc.path is not None:
+            raise
+        raise InputError(str(exc), scene_dir / "mesh.ply") from None
     timings["superpoints"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
@@ -320,16 +422,23 @@ def segment_scene_dir(scene_dir: Path, out: Path, config: SegmentConfig,
     progress.note("CDIS core ...")
     result = segment_scene(depths, poses, k, label_maps, mesh.vertices, segments, config.params)
     del depths, label_maps
-    progress.note("  " + "  ".join(f"{stage} {result.timings[stage]:.2f} s" for stage in STAGES))
+    progress.detail("core: " + ", ".join(f"{stage} {result.timings[stage]:.2f} s"
+                                         for stage in STAGES))
+    progress.detail("read: " + ", ".join(f"{step} {seconds:.2f} s"
+                                         for step, seconds in timings.items()))
+    for line in count_lines(result.counts):
+        progress.detail(line)
+    check_coverage(result.counts, scene, masks_name, config, cache_dir)
 
     clock = time.perf_counter()
     write_prediction(out, scene.name, Prediction(result.instance_ids, result.scores), mesh)
     if config.preview:
-        write_preview(out / PREVIEW_FILE, mesh, result.instance_ids, scene.ground_truth())
+        write_preview(out / PREVIEW_FILE, mesh, result.instance_ids, ground_truth, poses)
     timings["write"] = time.perf_counter() - clock
     timings["total"] = time.perf_counter() - started
     masks_record = {"provider": masks_name, "options": dict(config.mask_options),
-                    "cache": str(cache_dir) if cache_dir is not None else None}
+                    # relative to run.json's folder: the same wherever the output is built
+                    "cache": cache_dir.name if cache_dir is not None else None}
     superpoints_record = {"backend": config.superpoints, "options": superpoint_options,
                           "count": int(segments.max()) + 1 if segments.size else 0,
                           "reused_cache": reused}

@@ -1,40 +1,91 @@
-"""``cdis masks``: run a 2D mask provider over a scene's frames and cache the label maps."""
+"""``cdis masks``: run a 2D mask provider over a scene's frames and cache the label maps.
+
+Given a DATASET (a folder of scenes or a scene list file) it does so for every scene, into
+``OUT/<scene>``, with an executor (:mod:`cdis_toolkit.batch`) — e.g. on GPU workers of a
+Dask cluster, for ``cdis segment --masks precomputed --option dir=OUT/{scene}`` to use.
+"""
 
 from __future__ import annotations
 
 import time
+import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
-import numpy as np
 
-from cdis_toolkit.commands.common import create_plugin, option_flag
-from cdis_toolkit.masks import load_or_compute_masks, prepare_mask_cache
+from cdis_toolkit.commands.common import create_plugin, option_flag, verbosity
+from cdis_toolkit.commands.executor_options import ExecutorChoice, executor_options, report
+from cdis_toolkit.errors import CdisError
 from cdis_toolkit.options import split_pairs
 from cdis_toolkit.progress import Progress
-from cdis_toolkit.scene import read_scene
+
+if TYPE_CHECKING:
+    from cdis_toolkit.scene import Frame, Scene
 
 
 @click.command("masks")
-@click.argument("scene", type=click.Path(path_type=Path))
+@click.argument("scene", metavar="SCENE", type=click.Path(path_type=Path))
 @click.option("--provider", "-p", default="rgbd-graph", show_default=True,
               help="Mask provider (see `cdis plugins`).")
 @option_flag()
 @click.option("--out", "-o", type=click.Path(path_type=Path), default=None,
-              help="Output folder of <frame>.png + scores.json [default: SCENE/masks-PROVIDER].")
-def masks(scene: Path, provider: str, options: tuple[str, ...], out: Path | None) -> None:
-    """Compute a label map per frame of SCENE; frames already in the output are kept."""
+              help="Output folder of <frame>.png + scores.json [default: SCENE/masks-PROVIDER]; "
+                   "for a DATASET (required) one such folder per scene, OUT/<scene>.")
+@executor_options
+def masks(scene: Path, provider: str, options: tuple[str, ...], out: Path | None,
+          executor: str = "local", jobs: int | None = None, scheduler: str | None = None,
+          resources: tuple[str, ...] = ()) -> None:
+    """Compute a label map per frame of SCENE; frames already in the output are kept.
+
+    SCENE may also be a DATASET (a folder of scene folders, or a text file listing them):
+    every scene is done, into OUT/<scene>; finished scenes are skipped and failures recorded
+    in OUT/failures.json.
+    """
+    from cdis_toolkit.batch import is_dataset, masks_plan, run_batch
+
+    if is_dataset(scene):
+        if out is None:
+            raise CdisError(f"{scene}: a dataset needs --out FOLDER (one mask folder per "
+                            "scene is written there)")
+        choice = ExecutorChoice(executor, jobs, scheduler, resources)
+        report(run_batch(masks_plan(scene, out, provider, split_pairs(options)),
+                         choice.factory()))
+        return
+    import numpy as np
+
+    from cdis_toolkit.masks import load_or_compute_masks, prepare_mask_cache
+    from cdis_toolkit.scene import check_color_sizes, read_scene
+
     opened = read_scene(scene)
+    check_color_sizes(opened)
     plugin = create_plugin("masks", provider, options)
     target = out if out is not None else scene / f"masks-{provider}"
     prepare_mask_cache(target, opened, provider, split_pairs(options))
     cached = sum((target / f"{frame.id}.png").is_file() for frame in opened.frames)
     start = time.perf_counter()
-    label_maps = load_or_compute_masks(opened, plugin, target, Progress("auto"))
+    label_maps = load_or_compute_masks(opened, plugin, target,
+                                       Progress("auto", verbosity=verbosity()))
     elapsed = time.perf_counter() - start
     computed = len(label_maps) - cached
     counts = [int(labels.max(initial=0)) for labels in label_maps]
     mean = float(np.mean(counts)) if counts else 0.0
     per_frame = f", {elapsed / computed:.2f} s a frame" if computed else ""
+    empty = [frame for frame, count in zip(opened.frames, counts, strict=True) if count == 0]
+    if empty:
+        _warn_empty(opened, empty)
     click.echo(f"{len(label_maps)} frames ({computed} computed, {cached} reused), "
                f"{mean:.1f} masks a frame{per_frame} ({provider}) -> {target}")
+
+
+def _warn_empty(scene: Scene, empty: list[Frame]) -> None:
+    """Warn about frames that got no mask, and say which of them have no valid depth."""
+    from cdis_toolkit.scene import CdisWarning
+
+    no_depth = [frame for frame in empty if not (frame.depth() > 0).any()]
+    why = ""
+    if no_depth and scene.root is not None:
+        why = (f"; {len(no_depth)} of them have no valid depth (all-zero depth image, e.g. "
+               f"{scene.root / 'depth' / (no_depth[0].id + '.png')})")
+    warnings.warn(f"{len(empty)} of {len(scene.frames)} frames got no mask (e.g. frame "
+                  f"{empty[0].id}){why}", CdisWarning, stacklevel=2)

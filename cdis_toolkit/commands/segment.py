@@ -2,28 +2,27 @@
 
 The command parses its flags into a :class:`~cdis_toolkit.segmentation.SegmentConfig` and
 calls :func:`~cdis_toolkit.segmentation.segment_scene_dir`, the run that batch executors
-share.
+share. Given a DATASET (a folder of scenes or a scene list file) it runs every scene into
+``OUT/<scene>`` with an executor (:mod:`cdis_toolkit.batch`), skipping finished scenes.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import click
 
-from cdis_toolkit.commands.common import option_flag
+from cdis_toolkit.commands.common import option_flag, param_help, preset_help, verbosity
+from cdis_toolkit.commands.executor_options import ExecutorChoice, executor_options, report
 from cdis_toolkit.core.params import PRESETS
 from cdis_toolkit.options import split_pairs
 from cdis_toolkit.progress import Progress
-from cdis_toolkit.segmentation import (
-    PREVIEW_FILE,
-    SegmentConfig,
-    label_map_sampler,
-    resolve_params,
-    segment_scene_dir,
-)
 
-__all__ = ["label_map_sampler", "resolve_params", "segment"]
+# The run itself (numba, OpenCV, the plugins) is imported when the command runs, so that
+# `cdis segment --help` starts in a blink.
+
+__all__ = ["segment"]
 
 
 @click.command("segment")
@@ -34,10 +33,11 @@ __all__ = ["label_map_sampler", "resolve_params", "segment"]
 @click.option("--superpoints", "superpoints_name", default="felzenszwalb", show_default=True,
               help="Superpoint backend (see `cdis plugins`).")
 @click.option("--out", "-o", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
-              help="Output folder (prediction, run.json, caches).")
+              help="Output folder (prediction, run.json, caches); for a DATASET one "
+                   "sub-folder per scene plus failures.json.")
 @click.option("--preset", "preset_name", default="paper", show_default=True,
-              type=click.Choice(list(PRESETS)), help="Parameter set of the core.")
-@option_flag("--param", "param_pairs", "Core parameter key=value (repeatable), e.g. tau_co=0.3.")
+              type=click.Choice(list(PRESETS)), help=preset_help())
+@option_flag("--param", "param_pairs", param_help())
 @option_flag("--option", "options", "Mask provider option key=value (repeatable).")
 @option_flag("--mask-option", "mask_options", "Mask provider option (same as --option).")
 @option_flag("--superpoint-option", "superpoint_options",
@@ -46,17 +46,43 @@ __all__ = ["label_map_sampler", "resolve_params", "segment"]
 @click.option("--no-merging", is_flag=True, help="Stage 2 off: tracks are not merged.")
 @click.option("--no-consolidation", is_flag=True, help="Stage 3 off: no IoMin/CO pass.")
 @click.option("--preview/--no-preview", default=True, show_default=True,
-              help=f"Write {PREVIEW_FILE}: mesh | ground truth (if any) | prediction.")
+              help="Write preview.png: mesh | ground truth (if any) | prediction.")
+@executor_options
 def segment(scene_dir: Path, masks_name: str | None, superpoints_name: str, out: Path,
             preset_name: str, param_pairs: tuple[str, ...], options: tuple[str, ...],
             mask_options: tuple[str, ...], superpoint_options: tuple[str, ...],
             no_tracking: bool, no_merging: bool, no_consolidation: bool,
-            preview: bool = True) -> None:
-    """Segment SCENE (a cdis-scene/1 folder) into class-agnostic 3D instances with CDIS."""
+            preview: bool = True, executor: str = "local", jobs: int | None = None,
+            scheduler: str | None = None, resources: tuple[str, ...] = ()) -> None:
+    """Segment SCENE (a cdis-scene/1 folder) into class-agnostic 3D instances with CDIS.
+
+    SCENE may also be a DATASET (a folder of scene folders, or a text file listing scene
+    folders): every scene is segmented into OUT/<scene>, finished scenes are skipped, and a
+    scene that fails is recorded in OUT/failures.json while the others go on (exit status 2
+    if any failed). An option value may use {scene} for the scene's name, e.g.
+    --option dir=masks/{scene}.
+    """
+    from cdis_toolkit.scene import scene_name_of
+    from cdis_toolkit.segmentation import SegmentConfig, resolve_params, segment_scene_dir
+
     params = resolve_params(preset_name, param_pairs, no_tracking, no_merging, no_consolidation)
     config = SegmentConfig(masks=masks_name, mask_options=split_pairs((*options, *mask_options)),
                            superpoints=superpoints_name,
                            superpoint_options=split_pairs(superpoint_options),
                            preset=preset_name, params=params, preview=preview)
-    outcome = segment_scene_dir(scene_dir, out, config, Progress("auto"))
+    from cdis_toolkit.batch import is_dataset, run_batch, segment_plan
+    from cdis_toolkit.batch.plans import per_scene_options
+    from cdis_toolkit.batch.staging import single_output
+
+    if is_dataset(scene_dir):
+        choice = ExecutorChoice(executor, jobs, scheduler, resources)
+        report(run_batch(segment_plan(scene_dir, out, config), choice.factory()))
+        return
+    name = scene_name_of(scene_dir)
+    config = dataclasses.replace(
+        config, mask_options=per_scene_options(None, config.mask_options, name),
+        superpoint_options=per_scene_options(None, config.superpoint_options, name))
+    with single_output(out):
+        outcome = segment_scene_dir(scene_dir, out, config,
+                                    Progress("auto", verbosity=verbosity()))
     click.echo(outcome.summary())
