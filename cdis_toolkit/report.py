@@ -21,6 +21,13 @@ from cdis_toolkit import __version__
 from cdis_toolkit.atomic import write_text
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.evaluation import EvaluationResult, PrecisionRecall, ThresholdResult
+from cdis_toolkit.evaluation.anatomy import (
+    FP_CATEGORIES,
+    FP_RULES,
+    GT_CATEGORIES,
+    GT_RULES,
+    AnatomySummary,
+)
 
 __all__ = ["pr_curve_svg", "render_report", "write_report"]
 
@@ -158,8 +165,67 @@ def _previews(previews: Sequence[Path]) -> str:
     return '<div class="previews">' + "".join(figures) + "</div>"
 
 
+_ANATOMY_ROWS = 2000  # detail rows per table; larger sets are in the --json output
+
+
+def _anatomy_tables(summary: AnatomySummary) -> str:
+    """The error anatomy: counts per category, then every unmatched GT and false positive."""
+    total = max(summary.num_gt, 1)
+    gt_rows = "".join(f"<tr><td>{c}</td><td>{summary.gt_counts[c]}</td>"
+                      f"<td>{100 * summary.gt_counts[c] / total:.1f} %</td>"
+                      f"<td>{summary.unseen_counts.get(c, 0) if c != 'matched' else ''}</td>"
+                      f"<td>{html.escape(GT_RULES[c])}</td></tr>" for c in GT_CATEGORIES)
+    fp_rows = "".join(f"<tr><td>{c}</td><td>{summary.fp_counts[c]}</td>"
+                      f"<td>{_number(summary.fp_mean_scores[c])}</td>"
+                      f"<td>{html.escape(FP_RULES[c])}</td></tr>" for c in FP_CATEGORIES)
+    m, seen = summary.matched_means, summary.missed_seen
+    parts = [
+        f"<p>At IoU &gt; {summary.threshold:.2f}, {summary.num_gt} GT instances in "
+        f"{len(summary.scenes)} scene(s), visibility known for "
+        f"{summary.scenes_with_visibility}. Matches: mean IoU {_number(m['iou'])}, coverage "
+        f"{_number(m['coverage'])}, purity {_number(m['purity'])}. Missed: {seen['seen']} "
+        f"seen at least half, {seen['unseen']} seen less, {seen['unknown']} unknown. "
+        f"True positives score {_number(summary.tp_mean_score)} on average; "
+        f"{summary.ignored} predictions ignored (mostly on void or small GT).</p>",
+        "<table><thead><tr><th>GT instance</th><th>count</th><th>share</th>"
+        "<th>seen &lt; 50 %</th><th>rule</th>"
+        "</tr></thead><tbody>" + gt_rows + "</tbody></table>",
+        "<table><thead><tr><th>false positive</th><th>count</th><th>mean score</th>"
+        "<th>rule</th></tr></thead><tbody>" + fp_rows + "</tbody></table>",
+    ]
+    errors = [(s.name, g) for s in summary.scenes for g in s.gt if g.category != "matched"]
+    rows = "".join(
+        f"<tr><td>{html.escape(name)}</td><td>{g.gt_id}</td><td>{g.category}</td>"
+        f"<td>{g.size}</td><td>{_number(g.best_iou)}</td><td>{_number(g.coverage)}</td>"
+        f"<td>{_number(g.purity)}</td><td>{g.prediction}</td><td>{g.other or ''}</td>"
+        f"<td>{' / '.join(f'{p:.2f}' for p in g.pieces)}</td>"
+        f"<td>{'' if g.seen is None else _number(g.seen)}</td></tr>"
+        for name, g in errors[:_ANATOMY_ROWS])
+    parts += ["<h3>GT instances not matched</h3>",
+              "<table><thead><tr><th>scene</th><th>GT id</th><th>category</th><th>vertices</th>"
+              "<th>best IoU</th><th>coverage</th><th>purity</th><th>prediction</th>"
+              "<th>other GT</th><th>pieces</th><th>seen</th></tr></thead><tbody>" + rows
+              + "</tbody></table>"]
+    positives = [(s.name, f) for s in summary.scenes for f in s.false_positives]
+    rows = "".join(
+        f"<tr><td>{html.escape(name)}</td><td>{f.prediction}</td><td>{f.category}</td>"
+        f"<td>{f.size}</td><td>{_number(f.score)}</td><td>{f.gt_id or ''}</td>"
+        f"<td>{_number(f.share)}</td><td>{f.other or ''}</td><td>{_number(f.void_share)}</td>"
+        "</tr>" for name, f in positives[:_ANATOMY_ROWS])
+    parts += ["<h3>False positives</h3>",
+              "<table><thead><tr><th>scene</th><th>prediction</th><th>category</th>"
+              "<th>vertices</th><th>score</th><th>largest GT</th><th>share</th>"
+              "<th>second GT</th><th>void share</th></tr></thead><tbody>" + rows
+              + "</tbody></table>"]
+    if len(errors) > _ANATOMY_ROWS or len(positives) > _ANATOMY_ROWS:
+        parts.append(f"<p>Only the first {_ANATOMY_ROWS} rows of each table are shown; "
+                     "cdis evaluate --anatomy --json lists all.</p>")
+    return "".join(parts)
+
+
 def render_report(result: EvaluationResult, previews: Sequence[Path] = (),
-                  title: str = "cdis evaluation report") -> str:
+                  title: str = "cdis evaluation report",
+                  anatomy: AnatomySummary | None = None) -> str:
     """The report page as a string (see :func:`write_report`)."""
     protocol = result.protocol
     sections = [
@@ -183,6 +249,8 @@ def render_report(result: EvaluationResult, previews: Sequence[Path] = (),
         "ScanNet evaluation integrates them.</p>",
         _curves(result),
     ]
+    if anatomy is not None:
+        sections += ["<h2>Error anatomy</h2>", _anatomy_tables(anatomy)]
     if result.per_scene:
         sections += ["<h2>Per scene</h2>", _scene_table(result)]
     sections.append(f"<footer>cdis-toolkit {html.escape(__version__)}</footer>")
@@ -193,11 +261,13 @@ def render_report(result: EvaluationResult, previews: Sequence[Path] = (),
 
 
 def write_report(result: EvaluationResult, path: str | Path, previews: Sequence[Path] = (),
-                 title: str = "cdis evaluation report") -> Path:
+                 title: str = "cdis evaluation report",
+                 anatomy: AnatomySummary | None = None) -> Path:
     """Write the HTML report of ``result`` to ``path`` (atomically); returns the path.
 
-    ``previews`` are PNG files (e.g. from ``cdis render``) embedded in the page as base64.
+    ``previews`` are PNG files (e.g. from ``cdis render``) embedded in the page as base64;
+    ``anatomy`` (from :func:`cdis_toolkit.evaluation.anatomy.summarize`) adds its tables.
     """
     path = Path(path)
-    write_text(path, render_report(result, previews, title))
+    write_text(path, render_report(result, previews, title, anatomy))
     return path

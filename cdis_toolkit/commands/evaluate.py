@@ -9,14 +9,17 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from cdis_toolkit.atomic import write_text
-from cdis_toolkit.errors import CdisError
-from cdis_toolkit.evaluation import PROTOCOLS, EvaluationResult, evaluate_tables, get_protocol
-from cdis_toolkit.predictions import load_scene_tables
+from cdis_toolkit.errors import CdisError, InputError
+from cdis_toolkit.evaluation import PROTOCOLS, get_protocol
+
+if TYPE_CHECKING:
+    from cdis_toolkit.evaluation import EvaluationResult
+    from cdis_toolkit.evaluation.anatomy import AnatomySummary
 
 
 def _number(value: float, digits: int = 4) -> str:
@@ -26,7 +29,8 @@ def _number(value: float, digits: int = 4) -> str:
 def format_result(result: EvaluationResult, per_scene: bool = False) -> str:
     """The human-readable table: protocol, counts, AP/AP50/AP25, AP per threshold."""
     protocol = result.protocol
-    score = "  (every score set to 1.0: --constant-score)" if result.constant_score else ""
+    why = "the protocol's rule" if protocol.constant_score else "--constant-score"
+    score = f"  (every score set to 1.0: {why})" if result.constant_score else ""
     lines = [
         f"protocol: {protocol.name} - {protocol.description}{score}",
         f"scenes: {result.num_scenes}   GT instances: {result.num_gt} "
@@ -61,7 +65,8 @@ def format_result(result: EvaluationResult, per_scene: bool = False) -> str:
     return "\n".join(lines)
 
 
-def _write_report(result: EvaluationResult, path: Path, previews: tuple[Path, ...]) -> None:
+def _write_report(result: EvaluationResult, path: Path, previews: tuple[Path, ...],
+                  anatomy: AnatomySummary | None = None) -> None:
     try:
         from cdis_toolkit import report
     except ModuleNotFoundError as exc:
@@ -69,17 +74,43 @@ def _write_report(result: EvaluationResult, path: Path, previews: tuple[Path, ..
             raise
         raise CdisError("--report needs cdis_toolkit.report, which this installation "
                         "lacks") from None
-    report.write_report(result, path, previews=previews)
+    report.write_report(result, path, previews=previews, anatomy=anatomy)
+
+
+def _dataset_run(pred_dir: Path, gt_dir: Path | None, strict: bool = False
+                 ) -> tuple[Path | dict[str, Path], set[str] | None, list[str]]:
+    """For the OUT of ``cdis segment DATASET``: the GT (``--gt``, else its scenes' gt.txt),
+    the scenes finished for its last parameters, and a note on the others. Otherwise
+    ``--gt`` as it is, no scene filter, no note."""
+    from cdis_toolkit.batch.outputs import read_run_output
+
+    run = read_run_output(pred_dir) if pred_dir.is_dir() else None
+    if run is None or run.task != "segment":
+        if gt_dir is None:
+            raise CdisError("--gt is needed: name the ground-truth folder (it can be left out "
+                            "only for the OUT folder of 'cdis segment DATASET --out OUT')")
+        return gt_dir, None, []
+    if not run.current:
+        raise InputError("no scene of this dataset run has finished; run cdis segment "
+                         "DATASET again", pred_dir)
+    if gt_dir is None and not run.ground_truth:
+        raise InputError("the scenes of this dataset run have no gt.txt; name the ground "
+                         "truth with --gt", pred_dir)
+    note = run.note(strict)
+    return (gt_dir if gt_dir is not None else run.ground_truth), set(run.current), \
+        [note] if note else []
 
 
 @click.command("evaluate")
 @click.option("--pred", "pred_dir", required=True,
               type=click.Path(file_okay=False, path_type=Path),
               help="Prediction folder: <scene>.txt + masks (ScanNet benchmark format) and/or "
-                   "prediction.npz, also one sub-folder per scene.")
-@click.option("--gt", "gt_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+                   "prediction.npz, also one sub-folder per scene; or the OUT of 'cdis segment "
+                   "DATASET' (its finished scenes, reported one by one).")
+@click.option("--gt", "gt_dir", default=None, type=click.Path(file_okay=False, path_type=Path),
               help="GT folder: <scene>.txt (label*1000+instance per vertex), scene folders "
-                   "with gt.txt, or one scene folder.")
+                   "with gt.txt, or one scene folder. Default for the OUT of 'cdis segment "
+                   "DATASET': the gt.txt of its scenes.")
 @click.option("--protocol", default="scannet200", show_default=True,
               type=click.Choice(list(PROTOCOLS)), help="Label set and void rule.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
@@ -103,23 +134,45 @@ def _write_report(result: EvaluationResult, path: Path, previews: tuple[Path, ..
 @click.option("--preview", "previews", multiple=True,
               type=click.Path(dir_okay=False, path_type=Path),
               help="PNG to show in the --report (e.g. from cdis render); repeatable.")
-def evaluate(pred_dir: Path, gt_dir: Path, protocol: str, json_path: Path | None,
+@click.option("--anatomy", "with_anatomy", is_flag=True,
+              help="Also classify every GT instance and false positive at IoU 0.5 (matched, "
+                   "merged, split, ...; seen shares from the frames of scene folders) in the "
+                   "text, --json and --report.")
+def evaluate(pred_dir: Path, gt_dir: Path | None, protocol: str, json_path: Path | None,
              per_scene: bool, strict: bool, constant_score: bool, pred_format: str,
              vertex_mask_dir: Path | None, workers: int, report_path: Path | None,
-             previews: tuple[Path, ...]) -> None:
+             previews: tuple[Path, ...], with_anatomy: bool = False) -> None:
     """Class-agnostic AP/AP50/AP25 with the official ScanNet benchmark semantics."""
+    from cdis_toolkit.evaluation import evaluate_tables
+    from cdis_toolkit.evaluation.anatomy import format_anatomy, summarize
+    from cdis_toolkit.predictions import load_scene_tables
+
     chosen = get_protocol(protocol)
-    loaded = load_scene_tables(pred_dir, gt_dir, chosen, pred_format=pred_format,
+    gt, scenes, run_notes = _dataset_run(pred_dir, gt_dir, strict)
+    per_scene = per_scene or scenes is not None
+    loaded = load_scene_tables(pred_dir, gt, chosen, pred_format=pred_format,
                                strict=strict, vertex_mask_dir=vertex_mask_dir,
-                               workers=workers or None)
+                               workers=workers or None, scenes=scenes)
     result = evaluate_tables(loaded.tables, chosen, constant_score=constant_score,
-                             notes=loaded.notes())
+                             notes=loaded.notes() + run_notes)
     click.echo(format_result(result, per_scene))
+    anatomy = None
+    if with_anatomy:
+        from cdis_toolkit.anatomy_io import load_anatomies
+
+        anatomy = summarize(load_anatomies(
+            pred_dir, gt, [t.name for t in loaded.tables], chosen, pred_format=pred_format,
+            vertex_mask_dir=vertex_mask_dir, constant_score=constant_score,
+            workers=workers or None))
+        click.echo("\n" + format_anatomy(anatomy))
     if json_path is not None:
         payload: dict[str, Any] = result.to_dict(curves=False)
-        payload["inputs"] = {"pred": str(pred_dir), "gt": str(gt_dir), "format": pred_format,
+        gt_text = str(gt) if not isinstance(gt, dict) else "gt.txt of the dataset run's scenes"
+        payload["inputs"] = {"pred": str(pred_dir), "gt": gt_text, "format": pred_format,
                              "strict": strict, "skipped_scenes": loaded.skipped,
                              "formats_read": loaded.formats}
+        if anatomy is not None:
+            payload["anatomy"] = anatomy.to_dict()
         write_text(json_path, json.dumps(payload, indent=2) + "\n")
     if report_path is not None:
-        _write_report(result, report_path, previews)
+        _write_report(result, report_path, previews, anatomy)

@@ -15,16 +15,32 @@ Pure functions over arrays (no I/O, no plugins, deterministic):
 from __future__ import annotations
 
 import os
-
-import numba
+import sys
+from typing import TYPE_CHECKING, Any
 
 if not os.environ.get("NUMBA_THREADING_LAYER") and not os.environ.get(
         "NUMBA_THREADING_LAYER_PRIORITY"):
     # Prefer OpenMP/workqueue: numba otherwise probes TBB first and warns on old versions.
     # The kernels are deterministic under any layer (each iteration owns its outputs).
-    numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]  # type: ignore[attr-defined]
+    # Without importing numba here (slow): it reads the variable when first imported.
+    if "numba" in sys.modules:
+        sys.modules["numba"].config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
+    else:
+        os.environ["NUMBA_THREADING_LAYER_PRIORITY"] = "omp workqueue tbb"
 
 from cdis_toolkit.core.params import PRESETS, CdisParams, preset
-from cdis_toolkit.core.pipeline import STAGES, CoreResult, segment_scene
+
+if TYPE_CHECKING:
+    from cdis_toolkit.core.pipeline import STAGES, CoreResult, segment_scene
+
+
+def __getattr__(name: str) -> Any:
+    # the pipeline (numba kernels) is imported on first use, not with the parameters
+    if name in ("STAGES", "CoreResult", "segment_scene"):
+        from cdis_toolkit.core import pipeline
+
+        return getattr(pipeline, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["PRESETS", "STAGES", "CdisParams", "CoreResult", "preset", "segment_scene"]

@@ -13,8 +13,8 @@ is at least ``association_share`` (pixels without a mask count in the denominato
 superpoint that is mostly unmasked in a frame stays unassociated there). Ties go to the
 lower mask id. One numba pass over frames x vertices does projection, depth test and the
 footprint counts, superpoint by superpoint, skipping superpoints whose bounding sphere lies
-outside the view frustum; frames are processed in parallel, each writing only its own rows,
-so the result does not depend on the thread count.
+outside the view frustum; ranges of frames run on threads (:mod:`~cdis_toolkit.core.chunks`),
+each writing only its own rows, so the result does not depend on the thread count.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from cdis_toolkit.core.chunks import for_chunks
 from cdis_toolkit.core.labels import FrameLabels
 from cdis_toolkit.core.params import CdisParams
 from cdis_toolkit.scene import Intrinsics
@@ -56,24 +57,22 @@ class Associations:
         return len(self.frame)
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(cache=True, nogil=True)
 def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndarray,
                 radii: np.ndarray, depths: np.ndarray, labels: np.ndarray, lut: np.ndarray,
                 raw_offsets: np.ndarray, max_masks: int, world_to_camera: np.ndarray,
                 frames: np.ndarray, tolerance: float, fx: float, fy: float, cx: float,
-                cy: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
-    batch = len(frames)
+                cy: float, first: int, last: int, best_label: np.ndarray,
+                best_count: np.ndarray, visible: np.ndarray) -> None:  # pragma: no cover
+    """Rows ``first..last-1`` (of ``frames``) of the three int32 batch x S outputs."""
     height, width = depths.shape[1], depths.shape[2]
     num_superpoints = len(first_vertex) - 1
-    best_label = np.zeros((batch, num_superpoints), dtype=np.int32)
-    best_count = np.zeros((batch, num_superpoints), dtype=np.int32)
-    visible = np.zeros((batch, num_superpoints), dtype=np.int32)
     # frustum side planes through the camera centre (pixel centres -0.5 .. size - 0.5)
     nl = np.array([fx, 0.0, cx + 0.5]) / np.sqrt(fx * fx + (cx + 0.5) ** 2)
     nr = np.array([-fx, 0.0, width - 0.5 - cx]) / np.sqrt(fx * fx + (width - 0.5 - cx) ** 2)
     nt = np.array([0.0, fy, cy + 0.5]) / np.sqrt(fy * fy + (cy + 0.5) ** 2)
     nb = np.array([0.0, -fy, height - 0.5 - cy]) / np.sqrt(fy * fy + (height - 0.5 - cy) ** 2)
-    for b in numba.prange(batch):
+    for b in range(first, last):
         t = frames[b]
         m = world_to_camera[t]
         raw0 = raw_offsets[t]
@@ -127,7 +126,6 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
                 counts[label] = 0
             best_count[b, s] = top
             best_label[b, s] = top_label
-    return best_label, best_count, visible
 
 
 def _superpoint_spheres(vertices: np.ndarray, superpoints: np.ndarray, num_superpoints: int
@@ -165,11 +163,17 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
     seen_pieces: list[tuple[np.ndarray, np.ndarray]] = []
     for start in range(0, frames_total, batch):
         frames = np.arange(start, min(frames_total, start + batch), dtype=np.int64)
-        label, count, visible = _footprints(
-            grouped, first, centres, radii, depths, labels, frame_labels.lut,
-            frame_labels.raw_offsets, max_masks, world_to_camera, frames,
-            float(params.visibility_tolerance), intrinsics.fx, intrinsics.fy, intrinsics.cx,
-            intrinsics.cy)
+        label, count, visible = (np.zeros((len(frames), num_superpoints), dtype=np.int32)
+                                 for _ in range(3))
+
+        def batch_rows(a: int, b: int, frames: np.ndarray = frames, label: np.ndarray = label,
+                 count: np.ndarray = count, visible: np.ndarray = visible) -> None:
+            _footprints(grouped, first, centres, radii, depths, labels, frame_labels.lut,
+                        frame_labels.raw_offsets, max_masks, world_to_camera, frames,
+                        float(params.visibility_tolerance), intrinsics.fx, intrinsics.fy,
+                        intrinsics.cx, intrinsics.cy, a, b, label, count, visible)
+
+        for_chunks(len(frames), batch_rows)
         enough = visible >= max(1, params.min_visible_vertices)
         seen_rows, seen_cols = np.nonzero(enough)
         seen_pieces.append((frames[seen_rows], seen_cols.astype(np.int64)))

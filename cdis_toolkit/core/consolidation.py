@@ -35,7 +35,7 @@ from cdis_toolkit.core.merging import (
     superpoint_sets,
 )
 
-__all__ = ["Consolidated", "consolidate", "vote"]
+__all__ = ["Consolidated", "consolidate", "honour_splits", "vote"]
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,9 @@ class Consolidated:
 
     ``counts`` CSR (instances x superpoints, int64): association counts, with the entries
     removed by splits zeroed; ``presence`` CSR (instances x frames, 0/1);
-    ``instance_of_identity`` int64: which instance each stage-2 identity ended in.
+    ``instance_of_identity`` int64: which instance each stage-2 identity ended in;
+    ``removed`` CSR (instances x superpoints, 0/1): where a split took a superpoint from the
+    larger instance of a pair (None when not recorded).
     """
 
     counts: sp.csr_matrix
@@ -53,6 +55,7 @@ class Consolidated:
     rounds: int
     merges: int
     splits: int
+    removed: sp.csr_matrix | None = None
 
 
 def _rowwise_dot(a: sp.csr_matrix, b: sp.csr_matrix, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -92,16 +95,23 @@ def _round(sets: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndarray, ta
     return merges, splits
 
 
-def _apply_splits(counts: sp.csr_matrix, sets: sp.csr_matrix,
-                  splits: list[tuple[int, int]]) -> sp.csr_matrix:
-    """Zero the counts of the larger instance of each split on the superpoints it shares."""
+def _split_mask(sets: sp.csr_matrix, splits: list[tuple[int, int]]) -> sp.csr_matrix:
+    """0/1 (instances x superpoints): the superpoints each split takes from its larger side."""
     if not splits:
-        return counts
+        return sp.csr_matrix(sets.shape, dtype=np.int64)
     larger = np.array([pair[0] for pair in splits], dtype=np.int64)
     other = np.array([pair[1] for pair in splits], dtype=np.int64)
     shared = sets[larger].multiply(sets[other]).tocoo()
     mask = sp.csr_matrix((np.ones(shared.nnz, dtype=np.int64),
-                          (larger[shared.row], shared.col)), shape=counts.shape)
+                          (larger[shared.row], shared.col)), shape=sets.shape)
+    mask.data[:] = 1
+    return mask
+
+
+def _apply_splits(counts: sp.csr_matrix, mask: sp.csr_matrix) -> sp.csr_matrix:
+    """Zero the counts where ``mask`` (from :func:`_split_mask`) is set."""
+    if mask.nnz == 0:
+        return counts
     result = (counts - counts.multiply(mask)).tocsr()
     result.eliminate_zeros()
     return result
@@ -116,13 +126,16 @@ def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndar
     num = counts.shape[0]
     instance_of_identity = np.arange(num, dtype=np.int64)
     rounds = merges_total = splits_total = 0
+    removed = sp.csr_matrix(counts.shape, dtype=np.int64)
     while True:
         sets = superpoint_sets(counts, min_support)
         merges, splits = _round(sets, presence, weights, tau_iomin3d, tau_co)
         if not merges and not splits:
             break
         rounds += 1
-        counts = _apply_splits(counts, sets, splits)
+        mask = _split_mask(sets, splits)
+        counts = _apply_splits(counts, mask)
+        removed = (removed + mask).tocsr()
         if merges:
             a = np.array([pair[0] for pair in merges], dtype=np.int64)
             b = np.array([pair[1] for pair in merges], dtype=np.int64)
@@ -131,11 +144,58 @@ def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndar
             counts = (to_group @ counts).tocsr()
             presence = (to_group @ presence).tocsr()
             presence.data[:] = 1
+            removed = (to_group @ removed).tocsr()
             instance_of_identity = groups[instance_of_identity]
         merges_total += len(merges)
         splits_total += len(splits)
+    removed.data[:] = 1
     return Consolidated(counts, presence, instance_of_identity, rounds, merges_total,
-                        splits_total)
+                        splits_total, removed)
+
+
+def _best_other_claims(counts: sp.csr_matrix, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """For each (row, col): the largest count in column ``col`` of any row but ``row``."""
+    coo = counts.tocoo()
+    order = np.lexsort((coo.row, -coo.data, coo.col))  # per column: largest first
+    col, row, data = coo.col[order], coo.row[order], coo.data[order]
+    num = counts.shape[1]
+    start = np.searchsorted(col, np.arange(num))
+    length = np.bincount(col, minlength=num)
+    has1, has2 = length >= 1, length >= 2
+    top_row = np.where(has1, row[np.minimum(start, len(row) - 1)] if len(row) else -1, -1)
+    top = np.where(has1, data[np.minimum(start, len(data) - 1)] if len(data) else 0, 0)
+    second = np.where(has2, data[np.minimum(start + 1, len(data) - 1)] if len(data) else 0, 0)
+    return np.where(top_row[cols] == rows, second[cols], top[cols]).astype(np.int64)
+
+
+def honour_splits(instance_counts: sp.csr_matrix, removed: sp.csr_matrix,
+                  seen_frames: np.ndarray, min_share: float) -> sp.csr_matrix:
+    """Drop the vote of the larger instance of a split where the split is well supported.
+
+    ``instance_counts`` (instances x superpoints): associations, as the vote counts them;
+    ``removed`` (0/1, same shape) from :func:`consolidate`; ``seen_frames`` per superpoint:
+    frames that see it. Where a split took superpoint s from instance L, L's count on s is
+    dropped when another instance claimed s in at least ``min_share`` of the frames that
+    see it (a distinct object seen beside L, such as a picture on a wall); otherwise L keeps
+    it (the other side is a fragment the segmenter produced in a few frames). ``min_share``
+    0 = off (the vote ignores splits).
+    """
+    counts = instance_counts.tocsr()
+    if min_share <= 0 or removed is None or removed.nnz == 0:
+        return counts
+    marked = removed.tocoo()
+    if counts.shape[0] == 0:
+        return counts
+    taken = np.asarray(counts[marked.row, marked.col]).ravel()
+    best_other = _best_other_claims(counts, marked.row, marked.col)
+    drop = (taken > 0) & (best_other > 0) & (best_other >= min_share * seen_frames[marked.col])
+    if not drop.any():
+        return counts
+    mask = sp.csr_matrix((np.ones(int(drop.sum()), dtype=np.int64),
+                          (marked.row[drop], marked.col[drop])), shape=counts.shape)
+    result = (counts - counts.multiply(mask)).tocsr()
+    result.eliminate_zeros()
+    return result
 
 
 def vote(track_counts: sp.csr_matrix, instance_of_track: np.ndarray, num_instances: int,

@@ -20,7 +20,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from cdis_toolkit.core.association import Associations, associate_superpoints
-from cdis_toolkit.core.consolidation import Consolidated, consolidate, vote
+from cdis_toolkit.core.completion import complete_unseen, touching_superpoints
+from cdis_toolkit.core.consolidation import Consolidated, consolidate, honour_splits, vote
 from cdis_toolkit.core.labels import FrameLabels, index_labels
 from cdis_toolkit.core.merging import (
     consistent_counts,
@@ -36,7 +37,8 @@ from cdis_toolkit.scene import Intrinsics
 
 __all__ = ["CoreResult", "segment_scene"]
 
-STAGES = ("labels", "tracking", "association", "merging", "consolidation", "voting")
+STAGES = ("labels", "tracking", "association", "merging", "consolidation", "voting",
+          "completion")
 """The keys of :attr:`CoreResult.timings` (plus ``total``)."""
 
 
@@ -151,6 +153,18 @@ def _evidence(tracks: Tracks, assoc: Associations, frame_labels: FrameLabels,
                      assoc.seen_frame, assoc.seen_superpoint)
 
 
+def _coverage(depth: np.ndarray, assoc: Associations, frame_labels: FrameLabels
+              ) -> dict[str, int]:
+    """What never reached the mesh: frames without valid depth, frames with depth that see
+    no superpoint (a pose far from the mesh), kept masks associated with no superpoint."""
+    has_depth = np.array([bool((frame > 0).any()) for frame in depth], dtype=bool)
+    sees_mesh = np.zeros(len(depth), dtype=bool)
+    sees_mesh[assoc.seen_frame] = True
+    return {"frames_without_depth": int(np.count_nonzero(~has_depth)),
+            "frames_without_mesh": int(np.count_nonzero(has_depth & ~sees_mesh)),
+            "masks_unassociated": frame_labels.num_masks - int(len(np.unique(assoc.slot)))}
+
+
 def _identities(evidence: _Evidence, sizes: np.ndarray, params: CdisParams,
                 counts: dict[str, int]) -> tuple[np.ndarray, sp.csr_matrix, sp.csr_matrix]:
     """Stage 2: the identity of every track, and the identities' counts and presence."""
@@ -180,7 +194,11 @@ def _instances(evidence: _Evidence, identity: np.ndarray, result: Consolidated,
     """Final vote, minimum size and scores: (per vertex, per superpoint, scores)."""
     num_candidates = result.counts.shape[0]
     instance_of_track = result.instance_of_identity[identity]
-    winner, votes = vote(evidence.track_counts, instance_of_track, num_candidates,
+    claims = (indicator(instance_of_track, num_candidates) @ evidence.track_counts).tocsr()
+    if result.removed is not None and params.split_vote_share > 0:
+        seen_frames = np.bincount(evidence.seen_superpoint, minlength=len(sizes))
+        claims = honour_splits(claims, result.removed, seen_frames, params.split_vote_share)
+    winner, votes = vote(claims, np.arange(num_candidates, dtype=np.int64), num_candidates,
                          params.min_supporting_frames)
     chosen = winner >= 0
     instance_sizes = np.bincount(winner[chosen], weights=sizes[chosen], minlength=num_candidates)
@@ -197,6 +215,42 @@ def _instances(evidence: _Evidence, identity: np.ndarray, result: Consolidated,
                   instances_dropped_small=int(np.count_nonzero(~keep & (instance_sizes > 0))),
                   vertices_labelled=int(np.count_nonzero(instance_ids >= 0)))
     return instance_ids, superpoint_instances.astype(np.int32), scores.astype(np.float32)
+
+
+def _completed(vertex: np.ndarray, segment: np.ndarray, superpoint_instances: np.ndarray,
+               seen_superpoint: np.ndarray, num_instances: int, params: CdisParams,
+               counts: dict[str, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Never-seen superpoints take their neighbours' instance: (per vertex, per superpoint)."""
+    num_superpoints = len(superpoint_instances)
+    seen = np.zeros(num_superpoints, dtype=bool)
+    seen[seen_superpoint] = True
+    todo = (superpoint_instances < 0) & ~seen
+    if not todo.any() or num_instances == 0:
+        counts["superpoints_completed"] = 0
+        return superpoint_instances[segment].astype(np.int32), superpoint_instances
+    contacts = touching_superpoints(vertex, segment, num_superpoints, params.completion_cell,
+                                    among=todo)
+    completed = complete_unseen(superpoint_instances, seen, contacts, num_instances)
+    counts["superpoints_completed"] = int(np.count_nonzero(completed != superpoint_instances))
+    instance_ids = completed[segment].astype(np.int32)
+    counts["vertices_labelled"] = int(np.count_nonzero(instance_ids >= 0))
+    return instance_ids, completed.astype(np.int32)
+
+
+def _numbered_by_first_vertex(instance_ids: np.ndarray, superpoint_instances: np.ndarray,
+                              scores: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Instances renumbered 0..K-1 in the order of their first vertex, so that the numbers
+    do not depend on how the label maps numbered their masks (instances without a vertex,
+    if any, keep their order after the others)."""
+    labelled = np.flatnonzero(instance_ids >= 0)
+    present, first = np.unique(instance_ids[labelled], return_index=True)
+    order = present[np.argsort(labelled[first], kind="stable")]
+    order = np.concatenate([order, np.setdiff1d(np.arange(len(scores)), order)])
+    new_of_old = np.empty(len(scores), dtype=np.int64)
+    new_of_old[order] = np.arange(len(scores))
+    renumber = np.append(new_of_old, -1)  # index -1 (no instance) stays -1
+    return (renumber[instance_ids].astype(np.int32), renumber[superpoint_instances].astype(np.int32),
+            scores[order])
 
 
 def segment_scene(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
@@ -230,8 +284,11 @@ def segment_scene(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
         return now
 
     frame_labels = index_labels(labels, params)
-    counts.update(masks=frame_labels.num_masks, masks_dropped_small=frame_labels.dropped_small,
-                  masks_dropped_border=frame_labels.dropped_border)
+    counts.update(masks_input=frame_labels.num_masks + frame_labels.dropped_small
+                  + frame_labels.dropped_border + frame_labels.dropped_thin,
+                  masks=frame_labels.num_masks, masks_dropped_small=frame_labels.dropped_small,
+                  masks_dropped_border=frame_labels.dropped_border,
+                  masks_dropped_thin=frame_labels.dropped_thin)
     clock = lap("labels", clock)
 
     tracks = track_masks(depth, labels, frame_labels, pose, intrinsics, params)
@@ -241,6 +298,7 @@ def segment_scene(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
     assoc = associate_superpoints(vertex, segment, num_superpoints, depth, labels, frame_labels,
                                   pose, intrinsics, params)
     evidence = _evidence(tracks, assoc, frame_labels, num_superpoints, params, counts)
+    counts.update(_coverage(depth, assoc, frame_labels))
     clock = lap("association", clock)
 
     sizes = np.bincount(segment, minlength=num_superpoints)
@@ -261,5 +319,13 @@ def segment_scene(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
     instance_ids, superpoint_instances, scores = _instances(evidence, identity, result, segment,
                                                             sizes, params, counts)
     clock = lap("voting", clock)
+
+    if params.completion:
+        instance_ids, superpoint_instances = _completed(vertex, segment, superpoint_instances,
+                                                        evidence.seen_superpoint, len(scores),
+                                                        params, counts)
+    clock = lap("completion", clock)
+    instance_ids, superpoint_instances, scores = _numbered_by_first_vertex(
+        instance_ids, superpoint_instances, scores)
     timings["total"] = clock - start
     return CoreResult(instance_ids, scores, superpoint_instances, timings, counts)

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from cdis_toolkit.core.chunks import for_chunks
 from cdis_toolkit.core.labels import FrameLabels
 from cdis_toolkit.core.params import CdisParams
 from cdis_toolkit.scene import Intrinsics
@@ -68,16 +69,17 @@ def frame_pairs(counts: np.ndarray, queue_size: int) -> tuple[np.ndarray, np.nda
     return t[useful], tp[useful]
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(cache=True, nogil=True)
 def _histograms(depths: np.ndarray, labels: np.ndarray, lut: np.ndarray,
                 raw_offsets: np.ndarray, counts: np.ndarray, transforms: np.ndarray,
                 pair_t: np.ndarray, pair_tp: np.ndarray, hist_offsets: np.ndarray,
                 stride: int, tolerance: float, fx: float, fy: float, cx: float,
-                cy: float) -> np.ndarray:  # pragma: no cover - numba
+                cy: float, first: int, last: int,
+                hist: np.ndarray) -> None:  # pragma: no cover - numba
+    """The histograms of pairs ``first..last-1`` into their ranges of ``hist`` (zeroed)."""
     height, width = depths.shape[1], depths.shape[2]
-    hist = np.zeros(hist_offsets[-1], dtype=np.int32)
     rx = (np.arange(width) - cx) / fx
-    for p in numba.prange(len(pair_t)):
+    for p in range(first, last):
         t = pair_t[p]
         tp = pair_tp[p]
         m = transforms[p]
@@ -115,7 +117,6 @@ def _histograms(depths: np.ndarray, labels: np.ndarray, lut: np.ndarray,
                 raw = labels[tp, iv, iu]
                 b = lut[raw_p0 + raw] if 0 < raw < raw_pn else 0
                 hist[base + a * columns + b] += 1
-    return hist
 
 
 def pair_histograms(depths: np.ndarray, labels: np.ndarray, frame_labels: FrameLabels,
@@ -132,11 +133,50 @@ def pair_histograms(depths: np.ndarray, labels: np.ndarray, frame_labels: FrameL
     np.cumsum(sizes, out=hist_offsets[1:])
     world_to_camera = np.linalg.inv(poses)
     transforms = np.ascontiguousarray(world_to_camera[pair_tp] @ poses[pair_t])
-    hist = _histograms(depths, labels, frame_labels.lut, frame_labels.raw_offsets, counts,
-                       transforms, pair_t, pair_tp, hist_offsets,
-                       params.stride_for(intrinsics.width), params.warp_tolerance,
-                       intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy)
+    hist = np.zeros(hist_offsets[-1], dtype=np.int32)
+
+    def pairs(first: int, last: int) -> None:
+        _histograms(depths, labels, frame_labels.lut, frame_labels.raw_offsets, counts,
+                    transforms, pair_t, pair_tp, hist_offsets,
+                    params.stride_for(intrinsics.width), params.warp_tolerance,
+                    intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, first, last,
+                    hist)
+
+    for_chunks(len(pair_t), pairs)
     return hist, hist_offsets
+
+
+@numba.njit(cache=True)
+def _descending_order(values: np.ndarray, n: int) -> np.ndarray:  # pragma: no cover - numba
+    """Indices of ``values[:n]`` by value descending, ties in index order: a bottom-up merge
+    sort, the order of ``np.argsort(-values[:n], kind="stable")`` (numba's own stable sort
+    costs seconds to compile on a first run)."""
+    order = np.arange(n)
+    spare = np.empty(n, dtype=np.int64)
+    width = 1
+    while width < n:
+        for lo in range(0, n, 2 * width):
+            mid, hi = min(lo + width, n), min(lo + 2 * width, n)
+            i, j, k = lo, mid, lo
+            while i < mid and j < hi:
+                if values[order[j]] > values[order[i]]:  # the right run only when strictly
+                    spare[k] = order[j]
+                    j += 1
+                else:
+                    spare[k] = order[i]
+                    i += 1
+                k += 1
+            while i < mid:
+                spare[k] = order[i]
+                i += 1
+                k += 1
+            while j < hi:
+                spare[k] = order[j]
+                j += 1
+                k += 1
+        order, spare = spare, order
+        width *= 2
+    return order
 
 
 @numba.njit(cache=True)
@@ -185,7 +225,7 @@ def _match(hist: np.ndarray, hist_offsets: np.ndarray, pair_t: np.ndarray, pair_
                         cand_track[n] = track
                         cand_iou[n] = iou
                         n += 1
-        order = np.argsort(-cand_iou[:n], kind="mergesort")
+        order = _descending_order(cand_iou, n)
         for i in order:
             a = cand_u[i]
             track = cand_track[i]

@@ -1,0 +1,95 @@
+"""Completion of never-seen superpoints, and the final vote that honours well-supported splits."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from cdis_toolkit.core import CdisParams, segment_scene
+from cdis_toolkit.core.completion import complete_unseen, touching_superpoints
+from cdis_toolkit.core.consolidation import honour_splits
+from tests.core_fixtures import BOXES, K, rendered_scene
+
+SMALL = CdisParams(pixel_stride=1, min_mask_pixels=10, min_match_pixels=4,
+                   min_instance_vertices=10)
+
+
+def _line_of_superpoints(count: int, spacing: float = 0.02, per: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices on the x axis, ``per`` consecutive vertices to a superpoint."""
+    x = np.arange(count * per) * spacing
+    vertices = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    return vertices, np.repeat(np.arange(count), per)
+
+
+def test_touching_superpoints_are_the_neighbours_on_the_line() -> None:
+    vertices, superpoints = _line_of_superpoints(4)
+    contacts = touching_superpoints(vertices, superpoints, 4, cell=0.05).toarray()
+    assert (contacts == contacts.T).all() and (np.diag(contacts) == 0).all()
+    assert contacts[0, 1] > 0 and contacts[1, 2] > 0 and contacts[2, 3] > 0
+    assert contacts[0, 2] == 0 and contacts[0, 3] == 0  # 10 cm apart: no shared cell
+
+
+def test_unseen_superpoints_take_the_instance_around_them() -> None:
+    vertices, superpoints = _line_of_superpoints(6)
+    contacts = touching_superpoints(vertices, superpoints, 6, cell=0.05)
+    # 0 instance 0 (seen), 1 and 2 unseen, 3 instance 1 (seen), 4 unseen, 5 seen unlabelled
+    instances = np.array([0, -1, -1, 1, -1, -1])
+    seen = np.array([True, False, False, True, False, True])
+    done = complete_unseen(instances, seen, contacts, num_instances=2)
+    assert done[0] == 0 and done[3] == 1 and done[5] == -1  # the voters keep their labels
+    assert done[1] == 0 and done[2] in (0, 1)  # spread over two rounds
+    # 4 touches instance 1 and a seen superpoint without instance: a tie of weights
+    # (at least half for instance 1): it joins instance 1
+    assert done[4] == 1
+    # a seen superpoint without instance is never completed
+    assert complete_unseen(np.array([-1, 0]), np.array([True, True]),
+                           touching_superpoints(*_line_of_superpoints(2), 2, 0.05), 1)[0] == -1
+
+
+def test_completion_labels_the_box_faces_no_frame_sees() -> None:
+    scene = rendered_scene(frames=8)
+    args = (scene["depths"], scene["poses"], K, scene["labels"], scene["vertices"],
+            scene["superpoints"])
+    without = segment_scene(*args, dataclasses.replace(SMALL, completion=False))
+    with_completion = segment_scene(*args, SMALL)
+    boxes = scene["objects"] >= 0
+    assert with_completion.counts["superpoints_completed"] > 0
+    labelled_before = np.count_nonzero(without.instance_ids[boxes] >= 0)
+    labelled_after = np.count_nonzero(with_completion.instance_ids[boxes] >= 0)
+    assert labelled_after > labelled_before
+    for box in range(len(BOXES)):  # every completed vertex went to its own box's instance
+        ids = with_completion.instance_ids[scene["objects"] == box]
+        assert len(np.unique(ids[ids >= 0])) == 1
+    again = segment_scene(*args, SMALL)
+    assert np.array_equal(again.instance_ids, with_completion.instance_ids)
+
+
+def _counts(rows: list[list[int]]) -> sp.csr_matrix:
+    return sp.csr_matrix(np.array(rows, np.int64))
+
+
+def test_a_well_supported_split_wins_the_vote() -> None:
+    # instance 0 (a wall) claimed superpoint 1 in 6 frames, instance 1 (a picture) in 5 of
+    # the 10 frames that see it; stage 3 took superpoint 1 from the wall
+    counts = _counts([[9, 6], [0, 5]])
+    removed = _counts([[0, 1], [0, 0]])
+    seen = np.array([10, 10])
+    kept = honour_splits(counts, removed, seen, 0.4).toarray()
+    assert kept.tolist() == [[9, 0], [0, 5]]
+    # a fragment claimed it in 2 of 10 frames only: the larger instance keeps its votes
+    fragment = _counts([[9, 6], [0, 2]])
+    assert honour_splits(fragment, removed, seen, 0.4).toarray().tolist() == [[9, 6], [0, 2]]
+    # 0 = the vote ignores splits
+    assert honour_splits(counts, removed, seen, 0.0).toarray().tolist() == [[9, 6], [0, 5]]
+
+
+@pytest.mark.parametrize("share", [0.0, 0.4])
+def test_split_vote_share_keeps_perfect_scenes_perfect(share: float) -> None:
+    scene = rendered_scene(frames=8)
+    result = segment_scene(scene["depths"], scene["poses"], K, scene["labels"],
+                           scene["vertices"], scene["superpoints"],
+                           dataclasses.replace(SMALL, split_vote_share=share))
+    assert result.num_instances == len(BOXES)
