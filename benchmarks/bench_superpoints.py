@@ -88,12 +88,12 @@ def _fresh_call(num_vertices: int, seed: int, cache_dir: str) -> dict:
 def _warm(num_vertices: int, seed: int, repeats: int) -> dict:
     from cdis_toolkit.graph_segmentation import (
         _first_occurrence_labels,
-        _segment_sorted,
+        segment_sorted,
         sort_edges,
     )
     from cdis_toolkit.mesh import Mesh
     from cdis_toolkit.superpoints import (
-        _edge_weights,
+        edge_weights,
         mesh_edges,
         mesh_superpoints,
         vertex_normals,
@@ -111,11 +111,12 @@ def _warm(num_vertices: int, seed: int, repeats: int) -> dict:
         t0 = time.perf_counter()
         normals = vertex_normals(mesh.vertices, mesh.faces)
         a, b = mesh_edges(mesh.faces)
-        w = _edge_weights(mesh.vertices, normals, a, b)
+        w = edge_weights(mesh.vertices, normals, a, b)
         t1 = time.perf_counter()
         order = sort_edges(w)
         t2 = time.perf_counter()
-        roots = _segment_sorted(a, b, w, order, mesh.num_vertices, np.float32(0.01), 20)
+        roots = np.empty(mesh.num_vertices, np.int64)
+        segment_sorted(a, b, w, order, mesh.num_vertices, np.float32(0.01), 20, roots)
         _first_occurrence_labels(roots, mesh.num_vertices)
         t3 = time.perf_counter()
         graphs.append(t1 - t0)

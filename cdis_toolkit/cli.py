@@ -19,6 +19,8 @@ from cdis_toolkit import __version__
 from cdis_toolkit.commands import LazyGroup
 from cdis_toolkit.errors import CdisError
 
+LOG_FORMAT = "cdis: %(message)s"
+
 
 def _show_warning(message: Any, category: type[Warning], filename: str, lineno: int,
                   file: Any = None, line: str | None = None) -> None:
@@ -35,7 +37,12 @@ def cli(ctx: click.Context, verbose: int) -> None:
     Convert a dataset to scenes, segment them, evaluate the result.
     """
     level = logging.WARNING if verbose == 0 else logging.INFO if verbose == 1 else logging.DEBUG
-    logging.basicConfig(level=level, format="cdis: %(message)s", stream=sys.stderr)
+    logging.basicConfig(level=level, format=LOG_FORMAT, stream=sys.stderr)
+    for handler in logging.getLogger().handlers:
+        if handler.formatter is not None and handler.formatter._fmt == LOG_FORMAT:
+            # libraries that set their own loggers' levels (distributed: INFO) print
+            # through our handler only at the verbosity asked for
+            handler.setLevel(level)
     ctx.ensure_object(dict)
     ctx.obj["verbose"] = verbose
 

@@ -17,7 +17,6 @@ its root) is the ``universe`` class, so even the intermediate roots are the same
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from cdis_toolkit.errors import InputError
@@ -25,74 +24,14 @@ from cdis_toolkit.errors import InputError
 __all__ = ["relabel_first_occurrence", "segment_graph", "sort_edges"]
 
 
-@numba.njit(cache=True)
-def _find(parent: np.ndarray, x: int) -> int:
-    """The root of ``x``; ``x`` is then pointed straight at it (``universe::find``)."""
-    y = x
-    while y != parent[y]:
-        y = parent[y]
-    parent[x] = y
-    return y
-
-
-@numba.njit(cache=True)
-def _join(parent: np.ndarray, rank: np.ndarray, size: np.ndarray, x: int, y: int) -> int:
-    """Join the roots ``x`` and ``y`` by rank (``universe::join``); return the new root."""
-    if rank[x] > rank[y]:
-        parent[y] = x
-        size[x] += size[y]
-        return x
-    parent[x] = y
-    size[y] += size[x]
-    if rank[x] == rank[y]:
-        rank[y] += 1
-    return y
-
-
-@numba.njit(cache=True)
-def _segment_sorted(a: np.ndarray, b: np.ndarray, w: np.ndarray, order: np.ndarray,
-                    num_vertices: int, k_thresh: np.float32, min_size: int) -> np.ndarray:
-    """Both passes over the edges in ``order``; returns the root of every vertex."""
-    parent = np.arange(num_vertices).astype(np.int64)
-    rank = np.zeros(num_vertices, np.int64)
-    size = np.ones(num_vertices, np.int64)
-    threshold = np.empty(num_vertices, np.float32)
-    for i in range(num_vertices):
-        threshold[i] = k_thresh / np.float32(1)
-    for j in range(order.shape[0]):
-        e = order[j]
-        ra = _find(parent, a[e])
-        rb = _find(parent, b[e])
-        if ra != rb:
-            we = w[e]
-            if we <= threshold[ra] and we <= threshold[rb]:
-                root = _join(parent, rank, size, ra, rb)
-                threshold[root] = we + k_thresh / np.float32(size[root])
-    for j in range(order.shape[0]):
-        e = order[j]
-        ra = _find(parent, a[e])
-        rb = _find(parent, b[e])
-        if ra != rb and (size[ra] < min_size or size[rb] < min_size):
-            _join(parent, rank, size, ra, rb)
-    roots = np.empty(num_vertices, np.int64)
-    for v in range(num_vertices):
-        roots[v] = _find(parent, v)
-    return roots
-
-
-@numba.njit(cache=True)
 def _first_occurrence_labels(ids: np.ndarray, bound: int) -> np.ndarray:
     """Consecutive labels 0..S-1 for non-negative ``ids < bound``, in order of first occurrence."""
-    table = np.full(bound, -1, np.int64)
-    out = np.empty(ids.shape[0], np.int32)
-    count = 0
-    for i in range(ids.shape[0]):
-        key = ids[i]
-        if table[key] < 0:
-            table[key] = count
-            count += 1
-        out[i] = table[key]
-    return out
+    first = np.full(bound, len(ids), np.int64)
+    np.minimum.at(first, ids, np.arange(len(ids), dtype=np.int64))
+    used = np.flatnonzero(first < len(ids))
+    label = np.zeros(bound, np.int32)
+    label[used[np.argsort(first[used])]] = np.arange(len(used), dtype=np.int32)
+    return label[ids]
 
 
 def relabel_first_occurrence(ids: np.ndarray) -> np.ndarray:
@@ -154,5 +93,28 @@ def segment_graph(a: np.ndarray, b: np.ndarray, weights: np.ndarray, num_vertice
     if num_vertices == 0:
         return np.zeros(0, np.int32)
     order = sort_edges(w)
-    roots = _segment_sorted(a, b, w, order, num_vertices, np.float32(k_thresh), int(min_size))
+    roots = np.empty(num_vertices, np.int64)
+    segment_sorted(a, b, w, order, num_vertices, np.float32(k_thresh), int(min_size), roots)
     return _first_occurrence_labels(roots, num_vertices)
+
+
+def segment_sorted(a: np.ndarray, b: np.ndarray, w: np.ndarray, order: np.ndarray,
+                   num_vertices: int, k_thresh: np.float32, min_size: int,
+                   roots: np.ndarray) -> None:
+    """Both passes over the edges in ``order`` (int64); writes the root of every vertex into
+    ``roots`` (int64 ``num_vertices``). ``a``, ``b`` int64 and ``w`` float32, contiguous,
+    indices already checked.
+
+    Runs the compiled extension ``cdis_toolkit._segmentator`` where it was built at
+    install time (no numba import: ``cdis superpoints`` starts in a fraction of a second),
+    else the same algorithm as a numba kernel; both give the same roots.
+    """
+    try:
+        from cdis_toolkit._segmentator import segment_sorted as compiled
+    except ImportError:  # installed without a C compiler
+        from cdis_toolkit.graph_kernels import segment_sorted_kernel
+
+        roots[:] = segment_sorted_kernel(a, b, w, order, num_vertices, k_thresh, min_size)
+        return
+    compiled(a, b, w, np.ascontiguousarray(order, np.int64), num_vertices,
+             float(k_thresh), min_size, roots)

@@ -537,8 +537,9 @@ def load_scene_tables(pred_dir: str | Path, gt_dir: str | Path | Mapping[str, Pa
     ``npz`` or ``txt``. A prediction without GT is an error; GT without prediction is skipped
     (as the official script does) and listed, or with ``strict`` counted with no predictions.
     Scenes are read by ``workers`` threads (default: CPU count, at most 8); ``progress`` is
-    called with 1 after each scene. ``scenes``: only these are read (the finished scenes of
-    a dataset run's output folder).
+    called with 1 after each scene. ``scenes``: only these predictions are read (the finished
+    scenes of a dataset run's output folder); the GT of the others is skipped, or with
+    ``strict`` counted as missed.
     """
     if pred_format not in ("auto", "npz", "txt"):
         raise InputError(f"unknown prediction format {pred_format!r} (auto, npz or txt)")
@@ -548,7 +549,8 @@ def load_scene_tables(pred_dir: str | Path, gt_dir: str | Path | Mapping[str, Pa
     ground_truth = find_ground_truth(gt_dir)
     if scenes is not None:
         predictions = {s: p for s, p in predictions.items() if s in scenes}
-        ground_truth = {s: p for s, p in ground_truth.items() if s in scenes}
+        if not strict:  # --strict counts the GT of the other scenes as missed
+            ground_truth = {s: p for s, p in ground_truth.items() if s in scenes}
     orphans = [s for s in predictions if s not in ground_truth]
     if orphans:
         raise InputError(f"prediction for scene {orphans[0]} has no ground truth "

@@ -278,8 +278,12 @@ def rasterize(mesh: Mesh, camera: Camera, cull_back_faces: bool = True,
         if cull_back_faces:
             draw &= np.einsum("ij,ij->i", normals, vertices[faces[:, 0]] - camera.center) < 0
         nearest_depth = np.full((height, width), np.inf)
-        rasterize_triangles(points, faces, draw, k.fx, k.fy, k.cx, k.cy, NEAR, INSIDE_TOLERANCE,
-                            MIN_AREA, nearest_depth, face_buf, weight_buf)
+        # int64 faces and face buffer, as the synthetic renderer draws: one compiled kernel
+        nearest_face = np.full((height, width), -1, np.int64)
+        rasterize_triangles(points, np.ascontiguousarray(faces, np.int64), draw, k.fx, k.fy,
+                            k.cx, k.cy, NEAR, INSIDE_TOLERANCE, MIN_AREA, nearest_depth,
+                            nearest_face, weight_buf)
+        face_buf = nearest_face.astype(np.int32)
     else:
         with np.errstate(divide="ignore", invalid="ignore"):
             x = np.where(z > 0, points[:, 0] * k.fx / z + k.cx, np.nan)

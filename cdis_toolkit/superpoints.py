@@ -24,12 +24,12 @@ connected part turned to face the cloud's centre), and the same weights and merg
 
 from __future__ import annotations
 
+import importlib
 import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numba
 import numpy as np
 
 if TYPE_CHECKING:  # scipy is imported by the point-cloud functions that use it
@@ -60,71 +60,10 @@ SEGMENTATOR_PARAMS = {"kThresh": 0.01, "segMinVerts": 20}
 
 
 # --------------------------------------------------------------------------------------------
-# The mesh graph, float32 operation by operation (numba: no fastmath, so no FMA/reassociation;
-# error_model="numpy" so that 0/0 gives NaN instead of raising).
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    n = vertices.shape[0]
-    normals = np.zeros((n, 3), np.float32)
-    counts = np.zeros(n, np.int64)
-    one = np.float32(1.0)
-    for f in range(faces.shape[0]):
-        i1, i2, i3 = faces[f, 0], faces[f, 1], faces[f, 2]
-        ux = vertices[i2, 0] - vertices[i1, 0]
-        uy = vertices[i2, 1] - vertices[i1, 1]
-        uz = vertices[i2, 2] - vertices[i1, 2]
-        vx = vertices[i3, 0] - vertices[i1, 0]
-        vy = vertices[i3, 1] - vertices[i1, 1]
-        vz = vertices[i3, 2] - vertices[i1, 2]
-        cx = uy * vz - uz * vy
-        cy = uz * vx - ux * vz
-        cz = ux * vy - uy * vx
-        length = np.sqrt(cx * cx + cy * cy + cz * cz)
-        fx = cx / length
-        fy = cy / length
-        fz = cz / length
-        if not (np.isfinite(fx) and np.isfinite(fy) and np.isfinite(fz)):
-            continue  # degenerate face: no normal to blend (the C++ tool blends NaN here)
-        for i in (i1, i2, i3):
-            v = one / (np.float32(counts[i]) + one)
-            u = one - v
-            normals[i, 0] = v * fx + u * normals[i, 0]
-            normals[i, 1] = v * fy + u * normals[i, 1]
-            normals[i, 2] = v * fz + u * normals[i, 2]
-        counts[i1] += 1
-        counts[i2] += 1
-        counts[i3] += 1
-    return normals
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _edge_weights(vertices: np.ndarray, normals: np.ndarray, a: np.ndarray,
-                  b: np.ndarray) -> np.ndarray:
-    w = np.empty(a.shape[0], np.float32)
-    one = np.float32(1.0)
-    zero = np.float32(0.0)
-    inf = np.float32(np.inf)
-    for e in range(a.shape[0]):
-        ia, ib = a[e], b[e]
-        dx = vertices[ib, 0] - vertices[ia, 0]
-        dy = vertices[ib, 1] - vertices[ia, 1]
-        dz = vertices[ib, 2] - vertices[ia, 2]
-        dd = np.sqrt(dx * dx + dy * dy + dz * dz)
-        dx = dx / dd
-        dy = dy / dd
-        dz = dz / dd
-        dot = normals[ia, 0] * normals[ib, 0] + normals[ia, 1] * normals[ib, 1] \
-            + normals[ia, 2] * normals[ib, 2]
-        dot2 = normals[ib, 0] * dx + normals[ib, 1] * dy + normals[ib, 2] * dz
-        ww = one - dot
-        if dot2 > zero:
-            ww = ww * ww
-        if not np.isfinite(ww):
-            ww = inf
-        w[e] = ww
-    return w
+# The mesh graph, float32 operation by operation: numpy arrays, one operation at a time, in
+# the C++ order (no fused multiply-add, no reassociation), so nothing compiles on first use
+# and numba is not imported (the sequential numba kernel of cdis_toolkit.graph_kernels is
+# used only for meshes with a vertex of very high degree).
 
 
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -135,7 +74,74 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """
     vertices = np.ascontiguousarray(vertices, np.float32).reshape(-1, 3)
     faces = np.ascontiguousarray(faces, np.int64).reshape(-1, 3)
-    return _vertex_normals(vertices, faces)
+    compiled = _compiled()
+    if compiled is not None:
+        normals = np.zeros((len(vertices), 3), np.float32)
+        compiled.vertex_normals(vertices, faces, normals)
+        return normals
+    unit, ok = _face_normals(vertices, faces)
+    unit, faces = [x[ok] for x in unit], faces[ok]
+    corners = faces.reshape(-1)
+    degree = np.bincount(corners, minlength=len(vertices))
+    if len(corners) and int(degree.max()) > _MAX_BLEND_ROUNDS:
+        from cdis_toolkit.graph_kernels import vertex_normals_kernel
+
+        return vertex_normals_kernel(vertices, faces)
+    # The k-th face (in face order) of every vertex blends in round k, all vertices at once:
+    # per vertex the same float32 operations in the same order as the sequential loop.
+    count = len(corners)
+    keys = np.sort(corners.astype(np.uint64) * np.uint64(count)
+                   + np.arange(count, dtype=np.uint64))  # by vertex, then face order
+    faces_of = (keys % np.uint64(count)).astype(np.int64) // 3
+    active = np.flatnonzero(degree)  # the vertices still blending, in vertex order
+    at = (np.cumsum(degree) - degree)[active]  # their next face in ``faces_of``
+    left = degree[active]
+    state = [np.zeros(len(active), np.float32) for _ in range(3)]
+    normals = np.zeros((len(vertices), 3), np.float32)
+    one = np.float32(1.0)
+    for k in range(int(left.max()) if len(left) else 0):
+        v, u = one / (np.float32(k) + one), one - one / (np.float32(k) + one)
+        face = faces_of[at]
+        state = [v * unit[i][face] + u * state[i] for i in range(3)]
+        done = left == k + 1
+        if done.any():
+            normals[active[done]] = np.stack([x[done] for x in state], axis=1)
+            going = ~done
+            active, at, left = active[going], at[going], left[going]
+            state = [x[going] for x in state]
+        at = at + 1
+    return normals
+
+
+def _compiled() -> Any:
+    """The compiled loops (``cdis_toolkit._segmentator``, see setup.py), or None where the
+    package was installed without a C compiler (the numpy code below then runs)."""
+    try:
+        return importlib.import_module("cdis_toolkit._segmentator")
+    except ImportError:
+        return None
+
+
+_MAX_BLEND_ROUNDS = 64
+"""Above this vertex degree :func:`vertex_normals` runs the sequential kernel instead."""
+
+
+def _face_normals(vertices: np.ndarray,
+                  faces: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+    """The unit face normals (the Segmentator's cross product; x, y, z float32 M arrays)
+    and a bool M: finite (False for a degenerate face)."""
+    columns = [np.ascontiguousarray(vertices[:, i]) for i in range(3)]
+    corner = [np.ascontiguousarray(faces[:, i]) for i in range(3)]
+    p1, p2, p3 = ([c[f] for c in columns] for f in corner)
+    ux, uy, uz = (p2[i] - p1[i] for i in range(3))
+    vx, vy, vz = (p3[i] - p1[i] for i in range(3))
+    cx = uy * vz - uz * vy
+    cy = uz * vx - ux * vz
+    cz = ux * vy - uy * vx
+    with np.errstate(invalid="ignore", divide="ignore"):
+        length = np.sqrt(cx * cx + cy * cy + cz * cz)
+        unit = [cx / length, cy / length, cz / length]
+    return unit, np.isfinite(unit[0]) & np.isfinite(unit[1]) & np.isfinite(unit[2])
 
 
 def mesh_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -156,7 +162,26 @@ def edge_weights(vertices: np.ndarray, normals: np.ndarray, a: np.ndarray,
     normals = np.ascontiguousarray(normals, np.float32).reshape(-1, 3)
     a = np.ascontiguousarray(a, np.int64).reshape(-1)
     b = np.ascontiguousarray(b, np.int64).reshape(-1)
-    return _edge_weights(vertices, normals, a, b)
+    compiled = _compiled()
+    if compiled is not None:
+        w = np.empty(len(a), np.float32)
+        compiled.edge_weights(vertices, normals, a, b, w)
+        return w
+    # the float32 operations of the C++ loop, in its order, one array at a time
+    points = [np.ascontiguousarray(vertices[:, i]) for i in range(3)]
+    d = [p[b] - p[a] for p in points]
+    normal = [np.ascontiguousarray(normals[:, i]) for i in range(3)]
+    na = [x[a] for x in normal]
+    nb = [x[b] for x in normal]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        d = [x / length for x in d]
+        dot = na[0] * nb[0] + na[1] * nb[1] + na[2] * nb[2]
+        dot2 = nb[0] * d[0] + nb[1] * d[1] + nb[2] * d[2]
+        w = np.float32(1.0) - dot
+        w = np.where(dot2 > np.float32(0.0), w * w, w)
+    w[~np.isfinite(w)] = np.float32(np.inf)
+    return w
 
 
 def mesh_superpoints(mesh: Mesh, k_thresh: float = 0.01, min_verts: int = 20) -> np.ndarray:
@@ -173,7 +198,7 @@ def mesh_superpoints(mesh: Mesh, k_thresh: float = 0.01, min_verts: int = 20) ->
                          "segment, --backend pointcloud in cdis superpoints)")
     normals = vertex_normals(mesh.vertices, mesh.faces)
     a, b = mesh_edges(mesh.faces)
-    weights = _edge_weights(mesh.vertices, normals, a, b)
+    weights = edge_weights(mesh.vertices, normals, a, b)
     return segment_graph(a, b, weights, mesh.num_vertices, k_thresh, min_verts)
 
 
@@ -220,20 +245,6 @@ def knn_edges(points: np.ndarray, neighbours: int = 12) -> tuple[np.ndarray, np.
     return _edges_from_index(_neighbour_index(points, neighbours))
 
 
-@numba.njit(cache=True)
-def _propagate_signs(order: np.ndarray, predecessors: np.ndarray, normals: np.ndarray) -> None:
-    for node in order:
-        parent = predecessors[node]
-        if parent < 0:
-            continue
-        dot = (normals[node, 0] * normals[parent, 0] + normals[node, 1] * normals[parent, 1]
-               + normals[node, 2] * normals[parent, 2])
-        if dot < 0:
-            normals[node, 0] = -normals[node, 0]
-            normals[node, 1] = -normals[node, 1]
-            normals[node, 2] = -normals[node, 2]
-
-
 def estimate_normals(points: np.ndarray, neighbours: int = 12) -> np.ndarray:
     """Unit float32 normals of a point cloud by PCA of each point's ``neighbours`` nearest points.
 
@@ -267,7 +278,9 @@ def _oriented_normals(points: np.ndarray, index: np.ndarray,
     tree = (tree + tree.T).tocsr()
     parts, part_of = csgraph.connected_components(tree, directed=False)
     order, predecessors = _forest_order(tree, parts, part_of)
-    _propagate_signs(order, predecessors, normals)
+    from cdis_toolkit.graph_kernels import propagate_signs_kernel
+
+    propagate_signs_kernel(order, predecessors, normals)
     centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
     facing = np.sum(normals * (centre - points), axis=1)
     flip = np.bincount(part_of, weights=np.sign(facing), minlength=parts) < 0
@@ -374,5 +387,5 @@ def write_segs_json(path: str | Path, segments: np.ndarray, scene_id: str,
         raise InputError(f"superpoint ids must be integers, got {segments.dtype}")
     head = json.dumps({"params": {str(k): _jsonable(v) for k, v in params.items()},
                        "sceneId": str(scene_id)}, separators=(",", ":"))
-    body = ",".join(map(str, segments.astype(np.int64).tolist()))
-    write_text(path, f'{head[:-1]},"segIndices":[{body}]}}')
+    body = json.dumps(segments.astype(np.int64).tolist(), separators=(",", ":"))
+    write_text(path, f'{head[:-1]},"segIndices":{body}}}')

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from cdis_toolkit.cli import main
-from cdis_toolkit.segmentation import label_map_sampler, resolve_params
 from cdis_toolkit.evaluation import evaluate
 from cdis_toolkit.predictions import read_prediction_npz
 from cdis_toolkit.scene import Intrinsics, read_scene
+from cdis_toolkit.segmentation import label_map_sampler, resolve_params
 
 
 def run(*args: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:

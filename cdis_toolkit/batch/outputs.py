@@ -26,7 +26,7 @@ __all__ = ["RunOutput", "read_run_output"]
 @dataclass
 class RunOutput:
     """A dataset run's output folder: its task and dataset, the scenes finished for its
-    parameters (``current``), the others (``other``), and the GT file of current scenes."""
+    parameters (``current``), the others (``other``), and the GT file of every scene."""
 
     folder: Path
     task: str
@@ -35,14 +35,15 @@ class RunOutput:
     other: list[str] = field(default_factory=list)
     ground_truth: dict[str, Path] = field(default_factory=dict)
 
-    def note(self) -> str | None:
-        """One line about the scenes left out, or None."""
+    def note(self, strict: bool = False) -> str | None:
+        """One line about the scenes left out (``strict``: counted as missed), or None."""
         if not self.other:
             return None
         shown = ", ".join(self.other[:10]) + (" ..." if len(self.other) > 10 else "")
+        fate = "count as missed (--strict)" if strict else "were not evaluated"
         return (f"{len(self.other)} scene(s) of {self.folder} have no finished output for "
-                f"its last parameters (failed or not run; see failures.json) and were not "
-                f"evaluated: {shown}")
+                f"its last parameters (failed or not run; see failures.json) and {fate}: "
+                f"{shown}")
 
 
 def read_run_output(folder: str | Path) -> RunOutput | None:
@@ -65,9 +66,9 @@ def read_run_output(folder: str | Path) -> RunOutput | None:
         if marker is not None and marker.task == run.task and \
                 marker.config == entry.get("config"):
             run.current.append(name)
-            gt = Path(entry["source"]) / GT_FILE
-            if gt.is_file():
-                run.ground_truth[name] = gt
         else:
             run.other.append(name)
+        gt = Path(entry["source"]) / GT_FILE
+        if gt.is_file():  # of the other scenes too: what --strict counts as missed
+            run.ground_truth[name] = gt
     return run

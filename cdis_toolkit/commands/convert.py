@@ -109,11 +109,13 @@ def apply_shorthands(spec: DatasetAdapterSpec, options: dict[str, str],
     return merged
 
 
-def choose_scenes(available: Sequence[str], wanted: Sequence[str], source: str) -> list[str]:
+def choose_scenes(available: Sequence[str], wanted: Sequence[str], source: str,
+                  spec: DatasetAdapterSpec | None = None) -> list[str]:
     """The scenes to convert: all the adapter offers, or the ``--scene`` ones (checked)."""
     if not wanted:
         if not available:
-            raise InputError("no scenes found", source)
+            reads = f"; dataset adapter {spec.name!r} reads: {spec.description}" if spec else ""
+            raise InputError(f"no scenes found{reads}", source)
         return list(available)
     for name in wanted:
         if name not in available:
@@ -282,7 +284,7 @@ def convert_many(adapter: Any, path: Path | None, targets: dict[str, Path],
 @click.option("--force", is_flag=True,
               help="Replace existing scene folders (with everything in them); without it, "
               "several scenes skip those already converted.")
-@executor_flags("1: one scene after the other")
+@executor_flags("1", scope="Several scenes only")
 def convert(source: str, out: Path, adapter_name: str | None, scene_names: tuple[str, ...],
             scene_list: Path | None, options: tuple[str, ...], seed: int | None,
             preset: str | None, noise: int | None, depth_source: str | None,
@@ -312,7 +314,7 @@ def convert(source: str, out: Path, adapter_name: str | None, scene_names: tuple
         scenes = list(dict.fromkeys(read_scene_list(scene_list) + list(scene_names)))
         targets = {scene: out / scene for scene in scenes}
     else:
-        targets = output_folders(out, choose_scenes(available, scene_names, source))
+        targets = output_folders(out, choose_scenes(available, scene_names, source, spec))
     removed = remove_stale_beside(targets.values())  # left by killed conversions
     if removed:
         warnings.warn(describe_removed(removed), CdisWarning, stacklevel=1)

@@ -58,16 +58,18 @@ class ExecutorChoice:
 JOBS_DEFAULT = "one per core"
 
 
-def executor_flags(jobs_default: str = JOBS_DEFAULT) -> Callable[[F], F]:
+def executor_flags(jobs_default: str = JOBS_DEFAULT, scope: str = "DATASET only"
+                   ) -> Callable[[F], F]:
     """The executor flags (``executor``, ``jobs``, ``scheduler``, ``resources``);
-    ``jobs_default`` says in the help what happens without ``--jobs``."""
+    ``jobs_default`` says in the help what happens without ``--jobs``, ``scope`` when the
+    flags apply."""
     options = [
         click.option("--executor", "executor", type=click.Choice(["local", "dask"]),
                      default="local", show_default=True,
-                     help="DATASET only: where scenes run: local worker processes, or a Dask "
+                     help=f"{scope}: where scenes run: local worker processes, or a Dask "
                           "cluster."),
         click.option("--jobs", "-j", "jobs", type=click.IntRange(min=1), default=None,
-                     help=f"DATASET only: scenes at once (local: worker processes, default "
+                     help=f"{scope}: scenes at once (local: worker processes, default "
                           f"{jobs_default}; 1 runs in this process, for debugging; dask "
                           "without --scheduler: workers of the local cluster)."),
         click.option("--scheduler", "scheduler", metavar="ADDRESS", default=None,

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from cdis_toolkit.core.chunks import for_chunks
 from cdis_toolkit.core.params import CdisParams
 
 __all__ = ["FrameLabels", "index_labels"]
@@ -72,30 +73,26 @@ class FrameLabels:
         return np.flatnonzero(is_mask)
 
 
-@numba.njit(parallel=True, cache=True)
-def _max_labels(labels: np.ndarray, stride: int) -> np.ndarray:  # pragma: no cover - numba
-    frames, height, width = labels.shape
-    out = np.zeros(frames, dtype=np.int64)
-    for t in numba.prange(frames):
-        largest = 0
-        for y in range(0, height, stride):
-            for x in range(0, width, stride):
-                value = labels[t, y, x]
-                if value > largest:
-                    largest = value
-        out[t] = largest
-    return out
+_PRESENCE = 1 << 16
+"""Ids below this are tracked in a fixed table for the thin-mask count (uint16 label maps)."""
 
 
-@numba.njit(parallel=True, cache=True)
-def _label_areas(labels: np.ndarray, stride: int, raw_offsets: np.ndarray, band_x: int,
-                 band_y: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
-    frames, height, width = labels.shape
-    total = raw_offsets[-1]
-    area = np.zeros(total, dtype=np.int64)
-    border = np.zeros(total, dtype=np.int64)
-    first = np.zeros(total, dtype=np.int64)
-    for t in numba.prange(frames):
+# One serial, GIL-free kernel over the frames first..last-1, run on threads by
+# :func:`for_chunks` (numba's ``parallel=True`` lowering costs seconds of compilation on a
+# first run, and so does every further kernel). A call writes only the lut ranges and the
+# rows of its own frames.
+@numba.njit(cache=True, nogil=True)
+def _count_masks(labels: np.ndarray, stride: int, raw_offsets: np.ndarray, band_x: int,
+                 band_y: int, first_frame: int, last_frame: int, area: np.ndarray,
+                 border: np.ndarray, first: np.ndarray,
+                 thin: np.ndarray) -> None:  # pragma: no cover - numba
+    """Per raw id on the sampling grid: ``area``, ``border`` (sampled pixels in the border
+    band) and ``first`` (raster index of its first grid pixel); per frame, when ``stride`` >
+    1, ``thin``: how many distinct ids > 0 occur only between the grid pixels (ids at or
+    above :data:`_PRESENCE` are counted once per frame however many there are)."""
+    _, height, width = labels.shape
+    present = np.zeros(_PRESENCE if stride > 1 else 0, dtype=np.bool_)
+    for t in range(first_frame, last_frame):
         base = raw_offsets[t]
         for y in range(0, height, stride):
             in_band_y = y < band_y or y >= height - band_y
@@ -108,48 +105,48 @@ def _label_areas(labels: np.ndarray, stride: int, raw_offsets: np.ndarray, band_
                 area[base + value] += 1
                 if in_band_y or x < band_x or x >= width - band_x:
                     border[base + value] += 1
-    return area, border, first
-
-
-_PRESENCE = 1 << 16
-"""Ids below this are tracked in a fixed table by :func:`_thin_masks` (uint16 label maps)."""
-
-
-@numba.njit(parallel=True, cache=True)
-def _thin_masks(labels: np.ndarray, raw_offsets: np.ndarray,
-                area: np.ndarray) -> np.ndarray:  # pragma: no cover - numba
-    """Per frame: how many distinct ids > 0 occur only between the sampling-grid pixels
-    (ids at or above :data:`_PRESENCE` are counted once per frame however many there are)."""
-    frames, height, width = labels.shape
-    out = np.zeros(frames, dtype=np.int64)
-    for t in numba.prange(frames):
-        base, on_grid = raw_offsets[t], raw_offsets[t + 1] - raw_offsets[t]
-        present = np.zeros(_PRESENCE, dtype=np.bool_)
-        beyond = False
+        if stride == 1:
+            continue
+        on_grid = raw_offsets[t + 1] - raw_offsets[t]
+        present[:] = False
+        distinct = 0
+        beyond = 0
         for y in range(height):
             for x in range(width):
                 value = labels[t, y, x]
                 if value <= 0 or (value < on_grid and area[base + value] > 0):
                     continue
-                if value < _PRESENCE:
+                if value >= _PRESENCE:
+                    beyond = 1
+                elif not present[value]:
                     present[value] = True
-                else:
-                    beyond = True
-        out[t] = np.count_nonzero(present) + (1 if beyond else 0)
-    return out
+                    distinct += 1
+        thin[t] = distinct + beyond
+
+
+def _grid_max(labels: np.ndarray, stride: int) -> np.ndarray:
+    """Per frame, the largest raw id on the sampling grid, at least 0 (int64 T)."""
+    if labels[:, ::stride, ::stride].size == 0:
+        return np.zeros(len(labels), dtype=np.int64)
+    largest = labels[:, ::stride, ::stride].max(axis=(1, 2))
+    return np.maximum(largest, 0).astype(np.int64)
 
 
 def index_labels(labels: np.ndarray, params: CdisParams) -> FrameLabels:
     """Count, filter and compact the masks of ``labels`` (integer TxHxW label maps)."""
     frames, height, width = labels.shape
     stride = params.stride_for(width)
-    largest = _max_labels(labels, stride)
+    largest = _grid_max(labels, stride)
     raw_offsets = np.zeros(frames + 1, dtype=np.int64)
     np.cumsum(largest + 1, out=raw_offsets[1:])
     band_x = int(round(params.border_margin * width))
     band_y = int(round(params.border_margin * height))
-    area, border, first = _label_areas(labels, stride, raw_offsets, band_x, band_y)
-    dropped_thin = int(_thin_masks(labels, raw_offsets, area).sum()) if stride > 1 else 0
+    total = int(raw_offsets[-1])
+    area, border, first = (np.zeros(total, dtype=np.int64) for _ in range(3))
+    thin = np.zeros(frames, dtype=np.int64)
+    for_chunks(frames, lambda a, b: _count_masks(labels, stride, raw_offsets, band_x, band_y,
+                                                 a, b, area, border, first, thin))
+    dropped_thin = int(thin.sum())
 
     present = area > 0
     big = area * stride * stride >= params.min_mask_pixels

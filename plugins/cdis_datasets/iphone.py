@@ -22,6 +22,7 @@ positive).
 
 from __future__ import annotations
 
+import os
 import struct
 import zlib
 from collections.abc import Iterable, Iterator
@@ -70,6 +71,9 @@ def frame_index(name: str) -> int | None:
 def _open_video(path: Path) -> cv2.VideoCapture:
     if not path.is_file():
         raise InputError("iPhone video not found", path)
+    # FFmpeg would print its own lines on stderr beside ours; OpenCV reads this variable
+    # when it opens its first video (a user's own setting wins)
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
     capture = cv2.VideoCapture(str(path))
     if not capture.isOpened():
         raise InputError("iPhone video cannot be decoded (not a video OpenCV can read)", path)

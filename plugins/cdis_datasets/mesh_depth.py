@@ -68,10 +68,10 @@ def render_depth(mesh: Mesh, intrinsics: Intrinsics, pose: np.ndarray) -> np.nda
     depth = np.full((height, width), np.inf)
     if len(mesh.faces) == 0:
         return np.zeros((height, width), np.float32)
-    faces = np.ascontiguousarray(mesh.faces)
+    faces = np.ascontiguousarray(mesh.faces, np.int64)  # the kernel's one compiled form
     points, draw = _to_camera(np.ascontiguousarray(mesh.vertices, np.float64), faces,
                               np.ascontiguousarray(pose), NEAR)
-    face = np.full((height, width), -1, np.int32)
+    face = np.full((height, width), -1, np.int64)
     rasterize_triangles(points, faces, draw, float(intrinsics.fx), float(intrinsics.fy),
                         float(intrinsics.cx), float(intrinsics.cy), NEAR, _INSIDE_TOLERANCE,
                         0.0, depth, face, _NO_WEIGHTS)

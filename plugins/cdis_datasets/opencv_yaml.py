@@ -21,6 +21,7 @@ read as well. The file is parsed with OpenCV's own reader (``cv2.FileStorage``).
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -67,6 +68,17 @@ def _matrix(node: cv2.FileNode, key: str, path: Path) -> np.ndarray | None:
     return values.reshape(shape)
 
 
+def _parse_detail(error: BaseException) -> str:
+    """The line and reason of an OpenCV parse error, without its source-file prefix
+    (``OpenCV(5.1.0) .../persistence_yml.cpp:684: error: (-212:Parsing error) parseValue in
+    function 'FILE(3): Missing , between the elements'``)."""
+    text = str(error).strip()
+    found = re.search(r"\((\d+)\): ([^']+)'?$", text)
+    if found:
+        return f"line {found[1]}: {found[2].strip()}"
+    return text.splitlines()[-1][:120] if text else "parse error"
+
+
 def _open(path: Path) -> cv2.FileStorage:
     if not path.is_file():
         raise InputError("calibration file not found", path)
@@ -74,8 +86,7 @@ def _open(path: Path) -> cv2.FileStorage:
         storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     except (cv2.error, SystemError) as exc:  # OpenCV reports a parse error as SystemError
         cause = exc.__cause__ if exc.__cause__ is not None else exc
-        detail = str(cause).strip().splitlines()[-1] if str(cause).strip() else "parse error"
-        raise InputError(f"not a readable OpenCV YAML calibration ({detail[:120]})",
+        raise InputError(f"not a readable OpenCV YAML calibration ({_parse_detail(cause)})",
                          path) from None
     if not storage.isOpened():
         raise InputError("not a readable OpenCV YAML calibration", path)

@@ -40,6 +40,8 @@ from cdis_toolkit.hookspecs import DatasetAdapterSpec, OptionSpec, hookimpl
 NAME = "rgbd"
 LAYOUTS = ("auto", "tum", "7scenes", "plain")
 CONVENTIONS = ("camera-to-world", "world-to-camera")
+NO_LAYOUT = ("no RGB-D layout here (TUM rgb.txt/depth.txt, 7-Scenes frame-XXXXXX.color.*, or "
+             "color/ + depth/ + pose.txt); declare one with --option layout=tum|7scenes|plain")
 
 
 def locate(path: Path | None, folder: Path) -> Path | None:
@@ -106,17 +108,19 @@ class RgbdAdapter:
         return bool(self._folders(path))
 
     def scenes(self, path: Path | None) -> list[str]:
-        """One scene per sequence folder, named after the folder."""
-        return sorted(self._folders(path))
+        """One scene per sequence folder, named after the folder; a folder with none is an
+        error that says what the layouts are (``--adapter rgbd`` on another folder)."""
+        folders = self._folders(path)
+        if not folders and path is not None and Path(path).is_dir():
+            raise InputError(NO_LAYOUT, path)
+        return sorted(folders)
 
     def read(self, folder: Path) -> FrameSource:
         """The posed frames of one sequence folder."""
         o = self.options
         layout = self._layout(folder)
         if layout is None:
-            raise InputError("no RGB-D layout here (TUM rgb.txt/depth.txt, 7-Scenes "
-                             "frame-XXXXXX.color.*, or color/ + depth/ + pose.txt); declare one "
-                             "with --option layout=tum|7scenes|plain", folder)
+            raise InputError(NO_LAYOUT, folder)
         inverse = o["pose_convention"] == "world-to-camera"
         scale = o["depth_scale"]
         choice = dataclasses.replace(self.choice, file=locate(self.choice.file, folder))

@@ -191,15 +191,17 @@ class ScanNetAdapter:
     # The adapter protocol --------------------------------------------------------------------
 
     def detect(self, path: Path) -> bool:
-        """A scan folder, or a folder holding at least one."""
+        """A scan folder, a folder holding at least one, or the release root (``scans/``)."""
         if not path.is_dir():
             return False
+        path = _scans_of(path)
         return is_scan_folder(path) or any(is_scan_folder(child) for child in _children(path))
 
     def scenes(self, path: Path | None) -> list[str]:
         """The scan itself, or the scans in the folder (sorted)."""
         if path is None or not path.is_dir():
             return []
+        path = _scans_of(path)
         if is_scan_folder(path):
             return [path.name]
         return sorted(child.name for child in _children(path) if is_scan_folder(child))
@@ -208,7 +210,7 @@ class ScanNetAdapter:
         """Write scan ``scene`` of ``path`` as a scene folder at ``out_dir`` (atomically)."""
         if path is None:
             raise InputError("the scannet adapter needs a source folder")
-        folder = self._scene_folder(path, scene)
+        folder = self._scene_folder(_scans_of(path), scene)
         files = locate_scan(folder, scene, self.scans)
         use_sens = self._use_sens(files)
         if files.mesh is None:
@@ -310,6 +312,17 @@ class ScanNetAdapter:
                          f"{LABEL_TABLE_NAME} (not found in the scan folder or the two above "
                          f"it): pass --option label_table=PATH, or --option gt=false",
                          files.aggregation)
+
+
+def _scans_of(path: Path) -> Path:
+    """``path``, or its ``scans/`` when ``path`` is the release root (the download script's
+    output folder, holding ``scans/`` and the label table) rather than a scan or scans."""
+    scans = path / "scans"
+    if is_scan_folder(path) or not scans.is_dir():
+        return path
+    if any(is_scan_folder(child) for child in _children(path)):
+        return path
+    return scans
 
 
 def _children(path: Path) -> Iterator[Path]:

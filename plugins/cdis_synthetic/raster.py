@@ -12,7 +12,6 @@ kernel runs without the GIL, so frames can be rasterised in parallel threads.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from cdis_synthetic.render import NO_HIT, View, pixel_rays
@@ -23,37 +22,31 @@ NEAR = 0.01
 """Metres: triangles with a vertex nearer than this to the camera plane are not drawn."""
 
 
-@numba.njit(cache=True, nogil=True)
+# The two steps around the kernel are numpy, one elementwise operation at a time in the
+# order of the formulas (so the same float64 results as a compiled loop, with nothing to
+# compile on a first run); numpy releases the GIL in them, so frames still render in threads.
 def _to_camera(vertices: np.ndarray, pose: np.ndarray) -> np.ndarray:
     """World points (N x 3) in the camera of the 4x4 camera-to-world ``pose``: R^T (p - t)."""
+    x, y, z = (vertices[:, i] - pose[i, 3] for i in range(3))
     camera = np.empty_like(vertices)
-    for i in range(vertices.shape[0]):
-        x = vertices[i, 0] - pose[0, 3]
-        y = vertices[i, 1] - pose[1, 3]
-        z = vertices[i, 2] - pose[2, 3]
-        for j in range(3):
-            camera[i, j] = pose[0, j] * x + pose[1, j] * y + pose[2, j] * z
+    for j in range(3):
+        camera[:, j] = pose[0, j] * x + pose[1, j] * y + pose[2, j] * z
     return camera
 
 
-@numba.njit(cache=True, nogil=True)
 def _finish(depth: np.ndarray, face: np.ndarray, normals: np.ndarray, pose: np.ndarray,
             rays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """float32 depth (0 = nothing hit) and |cos| between each unit ray and its face normal."""
-    height, width = depth.shape
-    out = np.zeros((height, width), np.float32)
-    cosine = np.zeros((height, width), np.float32)
-    for v in range(height):
-        for u in range(width):
-            f = face[v, u]
-            if f < 0:
-                continue
-            out[v, u] = depth[v, u]
-            dot = 0.0
-            for j in range(3):  # camera-frame normal R^T n against the camera-frame ray
-                n = pose[0, j] * normals[f, 0] + pose[1, j] * normals[f, 1] + pose[2, j] * normals[f, 2]
-                dot += n * rays[v, u, j]
-            cosine[v, u] = abs(dot)
+    hit = face >= 0
+    out = np.zeros(depth.shape, np.float32)
+    out[hit] = depth[hit]
+    seen = face[hit]
+    # camera-frame normals R^T n of the faces seen, against the camera-frame rays
+    n = [pose[0, j] * normals[seen, 0] + pose[1, j] * normals[seen, 1]
+         + pose[2, j] * normals[seen, 2] for j in range(3)]
+    ray = rays[hit]
+    cosine = np.zeros(depth.shape, np.float32)
+    cosine[hit] = np.abs(n[0] * ray[:, 0] + n[1] * ray[:, 1] + n[2] * ray[:, 2])
     return out, cosine
 
 
