@@ -27,6 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).parent))
+
+from bench_core import split_by_voxels  # noqa: E402
+
 CONFIGURATIONS: dict[str, tuple[str, list[str]]] = {
     "paper": ("paper", []),
     "released": ("released", ["--preset", "released"]),
@@ -55,21 +59,6 @@ def seeds(text: str) -> list[int]:
         low, high = text.split("-")
         return list(range(int(low), int(high) + 1))
     return [int(s) for s in text.split(",")]
-
-
-def split_by_voxels(superpoints: np.ndarray, vertices: np.ndarray, voxel: float) -> np.ndarray:
-    """Cut every superpoint by a grid of ``voxel`` metres; ids renumbered consecutively."""
-    if voxel <= 0:
-        return superpoints
-    cell = np.floor(vertices / voxel).astype(np.int64)
-    cell -= cell.min(axis=0)
-    span = cell.max(axis=0) + 1
-    key = ((superpoints.astype(np.int64) * span[0] + cell[:, 0]) * span[1] + cell[:, 1]) \
-        * span[2] + cell[:, 2]
-    _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
-    rank = np.empty(len(first), dtype=np.int64)
-    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
-    return rank[inverse].astype(np.int32)
 
 
 def write_superpoints(scene_dir: Path, voxel: float) -> int:

@@ -8,14 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from cdis_toolkit.cli import main
-
-
-def run(*args: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as exit_info:
-        main(list(args))
-    captured = capsys.readouterr()
-    return int(exit_info.value.code or 0), captured.out, captured.err
+from tests.test_core_segment import run
 
 
 @pytest.fixture(scope="module")
