@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from plyfile import PlyData, PlyElement, PlyElementParseError
+from plyfile import PlyData, PlyElementParseError
 
 from cdis_toolkit.atomic import atomic_path
 from cdis_toolkit.errors import InputError
@@ -110,10 +110,21 @@ def _triangles(lists: np.ndarray, path: Path) -> np.ndarray:
         raise InputError("mesh faces are not all triangles", path) from None
 
 
+def _ply_header(num_vertices: int, num_faces: int) -> bytes:
+    lines = ["ply", "format binary_little_endian 1.0", f"element vertex {num_vertices}",
+             "property float x", "property float y", "property float z",
+             "property uchar red", "property uchar green", "property uchar blue"]
+    if num_faces:
+        lines += [f"element face {num_faces}", "property list uchar int vertex_indices"]
+    return ("\n".join([*lines, "end_header"]) + "\n").encode("ascii")
+
+
 def write_ply(path: str | Path, mesh: Mesh, vertex_colors: np.ndarray | None = None) -> None:
     """Write ``mesh`` as binary little-endian PLY, atomically.
 
     ``vertex_colors`` (uint8 Nx3) replaces the mesh colours, e.g. to colour by instance.
+    The bytes are those plyfile writes for the same elements, laid out with numpy in one
+    pass (plyfile writes a face list row by row: seconds for a ScanNet mesh).
     """
     colors = mesh.colors if vertex_colors is None else np.asarray(vertex_colors, np.uint8)
     vertex = np.empty(
@@ -122,10 +133,10 @@ def write_ply(path: str | Path, mesh: Mesh, vertex_colors: np.ndarray | None = N
     )
     vertex["x"], vertex["y"], vertex["z"] = mesh.vertices.T
     vertex["red"], vertex["green"], vertex["blue"] = np.asarray(colors).T
-    elements = [PlyElement.describe(vertex, "vertex")]
-    if len(mesh.faces):
-        face = np.empty(len(mesh.faces), dtype=[("vertex_indices", "i4", (3,))])
-        face["vertex_indices"] = mesh.faces
-        elements.append(PlyElement.describe(face, "face"))
-    with atomic_path(path) as tmp:
-        PlyData(elements, text=False, byte_order="<").write(str(tmp))
+    face = np.empty(len(mesh.faces), dtype=[("count", "u1"), ("vertex_indices", "<i4", (3,))])
+    face["count"] = 3
+    face["vertex_indices"] = mesh.faces
+    with atomic_path(path) as tmp, open(tmp, "wb") as out:
+        out.write(_ply_header(len(vertex), len(face)))
+        out.write(vertex.tobytes())
+        out.write(face.tobytes())

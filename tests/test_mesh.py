@@ -80,3 +80,26 @@ def test_broken_files_keep_their_messages(tmp_path: Path) -> None:
     out_of_range = _write(tmp_path / "range.ply", [[0, 1, 9]])
     with pytest.raises(InputError, match="out of range"):
         read_ply(out_of_range)
+
+
+@pytest.mark.parametrize("num_faces", [0, 1, 7])
+def test_write_ply_gives_the_bytes_plyfile_writes(tmp_path: Path, num_faces: int) -> None:
+    rng = np.random.default_rng(num_faces)
+    vertices = rng.normal(size=(9, 3)).astype(np.float32)
+    colors = rng.integers(0, 256, size=(9, 3), dtype=np.uint8)
+    faces = rng.integers(0, 9, size=(num_faces, 3), dtype=np.int32)
+    write_ply(tmp_path / "ours.ply", Mesh(vertices, faces, colors))
+    vertex = np.empty(9, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
+                                ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+    vertex["x"], vertex["y"], vertex["z"] = vertices.T
+    vertex["red"], vertex["green"], vertex["blue"] = colors.T
+    elements = [PlyElement.describe(vertex, "vertex")]
+    if num_faces:
+        face = np.empty(num_faces, dtype=[("vertex_indices", "i4", (3,))])
+        face["vertex_indices"] = faces
+        elements.append(PlyElement.describe(face, "face"))
+    PlyData(elements, text=False, byte_order="<").write(str(tmp_path / "plyfile.ply"))
+    assert (tmp_path / "ours.ply").read_bytes() == (tmp_path / "plyfile.ply").read_bytes()
+    again = read_ply(tmp_path / "ours.ply")
+    np.testing.assert_array_equal(again.faces, faces.reshape(-1, 3))
+    np.testing.assert_array_equal(again.colors, colors)
