@@ -14,7 +14,6 @@ interrupted run resumes where it stopped.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -211,7 +210,9 @@ def _workers(provider: MaskProvider) -> int:
     reading and decoding PNGs releases the GIL. One thread for every other provider."""
     if not getattr(provider, "thread_safe", False):
         return 1
-    return min(4, os.cpu_count() or 1)
+    from cdis_toolkit.core.chunks import thread_count
+
+    return min(4, thread_count())
 
 
 def _read_cached(png: Path, shape: tuple[int, int]) -> np.ndarray:

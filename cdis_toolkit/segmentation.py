@@ -15,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 import platform
 import time
 import warnings
@@ -188,7 +187,9 @@ def _depths(scene: Scene, out: np.ndarray, progress: Progress) -> None:
     """Fill ``out`` (float32 T x H x W metres) with the frames' depth maps, decoded on
     several threads (PNG decoding releases the GIL)."""
     shape = out.shape[1:]
-    with ThreadPoolExecutor(min(4, os.cpu_count() or 1)) as pool, \
+    from cdis_toolkit.core.chunks import thread_count
+
+    with ThreadPoolExecutor(min(4, thread_count())) as pool, \
             progress.stage("depth", len(scene.frames)) as advance:
         for index, (frame, depth) in enumerate(
                 zip(scene.frames, pool.map(lambda f: f.depth(), scene.frames), strict=True)):

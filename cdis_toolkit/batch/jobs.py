@@ -232,8 +232,11 @@ def _numba_threads(threads: int | None) -> None:
         return
     import numba
 
+    from cdis_toolkit.core.chunks import set_thread_limit
+
     limit = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
     numba.set_num_threads(max(1, min(threads, limit)))
+    set_thread_limit(threads)
 
 
 def _dask_share() -> int | None:

@@ -15,19 +15,33 @@ import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
-__all__ = ["for_chunks", "thread_count"]
+__all__ = ["for_chunks", "set_thread_limit", "thread_count"]
 
 _CHUNKS_PER_THREAD = 4  # a few ranges per thread even out uneven items
 
 
+_limit: int | None = None
+
+
+def set_thread_limit(threads: int | None) -> None:
+    """Cap :func:`thread_count` at ``threads`` (None: no cap). A batch worker that shares the
+    machine with other workers sets its share, so that scenes run side by side do not
+    oversubscribe the cores."""
+    global _limit
+    _limit = threads if threads is None else max(1, int(threads))
+
+
 def thread_count() -> int:
-    """Threads for the kernels: the CPUs this process may use (``NUMBA_NUM_THREADS`` caps)."""
+    """Threads for the kernels and for decoding frames: the CPUs this process may use,
+    capped by ``NUMBA_NUM_THREADS`` and by :func:`set_thread_limit`."""
     try:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         cpus = os.cpu_count() or 1
     limit = os.environ.get("NUMBA_NUM_THREADS", "")
-    return max(1, min(cpus, int(limit)) if limit.isdigit() and int(limit) > 0 else cpus)
+    if limit.isdigit() and int(limit) > 0:
+        cpus = min(cpus, int(limit))
+    return max(1, min(cpus, _limit) if _limit is not None else cpus)
 
 
 def for_chunks(count: int, work: Callable[[int, int], None]) -> None:
