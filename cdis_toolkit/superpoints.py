@@ -342,16 +342,18 @@ def relabel_consecutive(ids: np.ndarray) -> np.ndarray:
     return relabel_first_occurrence(np.asarray(ids))
 
 
-def read_segs_json(path: str | Path, num_vertices: int | None = None) -> np.ndarray:
-    """Read a ScanNet ``segs.json`` or ScanNet++ ``segments.json`` (``segIndices``).
+def read_seg_indices(path: str | Path, num_vertices: int | None = None,
+                     what: str = "superpoint file") -> tuple[np.ndarray, dict[str, Any]]:
+    """The raw ``segIndices`` (int64 per vertex, not relabelled) and the ``params`` object
+    of a ScanNet ``segs.json`` or ScanNet++ ``segments.json``.
 
-    Returns int32 superpoint ids per vertex, relabelled to 0..S-1. ``num_vertices``, when
-    given, must equal the number of ids (the mesh the file belongs to).
+    ``num_vertices``, when given, must equal the number of ids (the mesh the file belongs
+    to); ``what`` names the file in the messages of unreadable JSON.
     """
     path = Path(path)
     if not path.is_file():
-        raise InputError("superpoint file not found", path)
-    data = read_json_object(path, "superpoint file")
+        raise InputError(f"{what} not found", path)
+    data = read_json_object(path, what)
     if "segIndices" not in data:
         raise InputError("no 'segIndices' list: not a ScanNet segs.json / ScanNet++ "
                          "segments.json file", path)
@@ -365,7 +367,17 @@ def read_segs_json(path: str | Path, num_vertices: int | None = None) -> np.ndar
         ids = np.array(raw, np.int64)
     except OverflowError:
         raise InputError("'segIndices' holds integers out of the 64-bit range", path) from None
-    return relabel_consecutive(ids)
+    params = data.get("params")
+    return ids, dict(params) if isinstance(params, dict) else {}
+
+
+def read_segs_json(path: str | Path, num_vertices: int | None = None) -> np.ndarray:
+    """Read a ScanNet ``segs.json`` or ScanNet++ ``segments.json`` (``segIndices``).
+
+    Returns int32 superpoint ids per vertex, relabelled to 0..S-1. ``num_vertices``, when
+    given, must equal the number of ids (the mesh the file belongs to).
+    """
+    return relabel_consecutive(read_seg_indices(path, num_vertices)[0])
 
 
 def _jsonable(value: Any) -> Any:

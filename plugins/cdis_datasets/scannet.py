@@ -43,7 +43,6 @@ from cdis_datasets.scannet_gt import (
     LABEL_TABLE_NAME,
     read_aggregation,
     read_label_table,
-    read_seg_indices,
     scannet200_gt,
 )
 from cdis_datasets.sens import (
@@ -60,6 +59,7 @@ from cdis_toolkit.hookspecs import DatasetAdapterSpec, OptionSpec, hookimpl
 from cdis_toolkit.imagefile import read_image
 from cdis_toolkit.mesh import Mesh, read_ply
 from cdis_toolkit.scene import CdisWarning, Intrinsics, SceneWriter, open_scene_writer, read_pose
+from cdis_toolkit.superpoints import read_seg_indices
 
 __all__ = ["ScanFiles", "ScanNetAdapter", "is_exported_folder", "is_scan_folder", "locate_scan"]
 
@@ -264,7 +264,7 @@ class ScanNetAdapter:
         gt = seg_indices = None
         source: dict[str, Any] = {"mesh": str(mesh_path.resolve())}
         if files.segs is not None:
-            seg_indices = read_seg_indices(files.segs)
+            seg_indices = read_seg_indices(files.segs, what="segs.json")[0]
             if len(seg_indices) != num_vertices:
                 raise InputError(f"'segIndices' has {len(seg_indices)} entries but the mesh "
                                  f"{mesh_path} has {num_vertices} vertices", files.segs)

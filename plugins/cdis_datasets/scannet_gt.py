@@ -41,7 +41,6 @@ __all__ = [
     "SegGroup",
     "read_aggregation",
     "read_label_table",
-    "read_seg_indices",
     "scannet200_gt",
 ]
 
@@ -66,19 +65,6 @@ class Aggregation:
 
     groups: tuple[SegGroup, ...]
     segments_file: str | None
-
-
-def read_seg_indices(path: str | Path) -> np.ndarray:
-    """The raw ``segIndices`` of a ScanNet ``segs.json`` as int64 per vertex (not relabelled)."""
-    path = Path(path)
-    data = read_json_object(path, "segs.json")
-    raw = data.get("segIndices")
-    if not isinstance(raw, list) or not raw or not all(type(x) is int for x in raw):
-        raise InputError("'segIndices' must be a non-empty list of integers", path)
-    try:
-        return np.array(raw, np.int64)
-    except OverflowError:
-        raise InputError("'segIndices' holds integers out of the 64-bit range", path) from None
 
 
 def read_aggregation(path: str | Path) -> Aggregation:

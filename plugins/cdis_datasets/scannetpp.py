@@ -64,7 +64,6 @@ from cdis_datasets.scannetpp_gt import (
     read_class_list,
     read_label_map,
     read_seg_groups,
-    read_segment_ids,
 )
 from cdis_toolkit.atomic import write_bytes
 from cdis_toolkit.errors import InputError, PluginError
@@ -73,7 +72,7 @@ from cdis_toolkit.jsonfile import read_json_object
 from cdis_toolkit.mesh import Mesh, read_ply
 from cdis_toolkit.predictions import SCANNETPP_MASK, read_vertex_mask
 from cdis_toolkit.scene import CdisWarning, Intrinsics, SceneWriter, open_scene_writer
-from cdis_toolkit.superpoints import write_segs_json
+from cdis_toolkit.superpoints import read_seg_indices, write_segs_json
 
 __all__ = ["ScannetppAdapter", "cdis_dataset_adapters", "is_scene_folder"]
 
@@ -455,7 +454,7 @@ class _Labels:
     def read(cls, adapter: ScannetppAdapter, folder: Path, num_vertices: int,
              classes: ClassLists) -> _Labels:
         segments_path, anno_path = folder / SEGMENTS, folder / ANNOTATIONS
-        segments, params = (read_segment_ids(segments_path, num_vertices)
+        segments, params = (read_seg_indices(segments_path, num_vertices, "segments.json")
                             if segments_path.is_file() else (None, {}))
         mask_path = folder / MESH_MASK
         mask_bytes, masked = None, None

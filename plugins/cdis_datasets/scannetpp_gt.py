@@ -51,7 +51,6 @@ __all__ = [
     "read_class_list",
     "read_label_map",
     "read_seg_groups",
-    "read_segment_ids",
 ]
 
 MAX_LABELS_PER_VERTEX = 3
@@ -131,24 +130,6 @@ class SegGroup:
     object_id: int
     label: str
     segments: tuple[int, ...]
-
-
-def read_segment_ids(path: str | Path, num_vertices: int) -> tuple[np.ndarray, dict]:
-    """``segIndices`` of a ``segments.json`` (int64, one per vertex) and its ``params``."""
-    path = Path(path)
-    data = read_json_object(path, "segments.json")
-    raw = data.get("segIndices")
-    if not isinstance(raw, list) or not all(type(x) is int for x in raw):
-        raise InputError("'segIndices' must be a list of integers", path)
-    if len(raw) != num_vertices:
-        raise InputError(f"'segIndices' has {len(raw)} entries but the mesh has {num_vertices} "
-                         f"vertices: the file belongs to another mesh", path)
-    try:
-        ids = np.array(raw, np.int64)
-    except OverflowError:
-        raise InputError("'segIndices' holds integers out of the 64-bit range", path) from None
-    params = data.get("params")
-    return ids, dict(params) if isinstance(params, dict) else {}
 
 
 def read_seg_groups(path: str | Path) -> list[SegGroup]:
