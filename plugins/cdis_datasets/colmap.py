@@ -17,6 +17,7 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
+from cdis_datasets.pose_files import invert_poses, matrix_from_tquat
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.scene import Intrinsics
 
@@ -24,7 +25,6 @@ __all__ = [
     "ColmapCamera",
     "ColmapImage",
     "image_stem",
-    "quaternion_to_rotation",
     "read_cameras_text",
     "read_images_text",
 ]
@@ -88,30 +88,14 @@ class ColmapImage:
     @property
     def world_to_camera(self) -> np.ndarray:
         """float64 4x4 ``[R(q) | t]``."""
-        matrix = np.eye(4)
-        matrix[:3, :3] = quaternion_to_rotation(self.qvec)
-        matrix[:3, 3] = self.tvec
-        return matrix
+        w, x, y, z = self.qvec
+        return matrix_from_tquat(np.array([*self.tvec, x, y, z, w]))[0]
 
     @property
     def camera_to_world(self) -> np.ndarray:
         """float64 4x4 pose, OpenCV camera axes: ``[R^T | -R^T t]`` (the camera centre is
         ``-R^T t``)."""
-        rotation = quaternion_to_rotation(self.qvec)
-        pose = np.eye(4)
-        pose[:3, :3] = rotation.T
-        pose[:3, 3] = -rotation.T @ self.tvec
-        return pose
-
-
-def quaternion_to_rotation(qvec: np.ndarray) -> np.ndarray:
-    """3x3 rotation of the unit quaternion ``(w, x, y, z)`` (normalised first)."""
-    w, x, y, z = np.asarray(qvec, np.float64) / np.linalg.norm(qvec)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+        return invert_poses(self.world_to_camera[None])[0]
 
 
 def image_stem(name: str, path: Path | None = None) -> str:
