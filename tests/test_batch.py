@@ -33,17 +33,10 @@ from cdis_toolkit.batch.staging import (
 )
 from cdis_toolkit.cli import main
 from cdis_toolkit.errors import InputError
+from tests.cli_runner import run_cdis as cdis
 
 SEGMENT = ("segment", "--no-preview")
 NAMES = [f"synthetic_tiny_{i:04d}" for i in range(4)]
-
-
-def cdis(*args: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    """Run ``cdis`` in this process; (exit status, stdout, stderr)."""
-    with pytest.raises(SystemExit) as exit_info:
-        main(list(args))
-    captured = capsys.readouterr()
-    return int(exit_info.value.code or 0), captured.out, captured.err
 
 
 def snapshot(root: Path) -> dict[str, bytes]:

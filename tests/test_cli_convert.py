@@ -9,22 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cdis_toolkit.cli import main
 from cdis_toolkit.commands import convert as convert_module
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.hookspecs import DatasetAdapterSpec, OptionSpec, hookimpl
 from cdis_toolkit.mesh import Mesh
 from cdis_toolkit.registry import Registry
 from cdis_toolkit.scene import Intrinsics, open_scene_writer, read_scene
-
-
-def run(*args: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    """Run ``cdis`` in-process; returns (exit status, stdout, stderr)."""
-    with pytest.raises(SystemExit) as exit_info:
-        main(list(args))
-    captured = capsys.readouterr()
-    return int(exit_info.value.code or 0), captured.out, captured.err
-
+from tests.cli_runner import run_cdis as run
 
 # --------------------------------------------------------------------------------------------
 # A source-reading adapter for the tests: a folder with ``listing.txt`` naming its scenes.

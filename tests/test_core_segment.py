@@ -8,19 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cdis_toolkit.cli import main
 from cdis_toolkit.evaluation import evaluate
 from cdis_toolkit.predictions import read_prediction_npz
 from cdis_toolkit.scene import Intrinsics, read_scene
 from cdis_toolkit.segmentation import label_map_sampler, resolve_params
-
-
-def run(*args: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    """Run ``cdis`` in-process; returns (exit status, stdout, stderr)."""
-    with pytest.raises(SystemExit) as exit_info:
-        main(list(args))
-    captured = capsys.readouterr()
-    return int(exit_info.value.code or 0), captured.out, captured.err
+from tests.cli_runner import run_cdis as run
 
 
 @pytest.fixture(scope="module")

@@ -14,22 +14,15 @@ from cdis_datasets.mesh_depth import render_depth
 from cdis_datasets.tum import FREIBURG
 from scipy.spatial.transform import Rotation
 
-from cdis_toolkit.cli import main
 from cdis_toolkit.predictions import NPZ_NAME, read_prediction_npz
 from cdis_toolkit.scene import read_scene
+from tests.cli_runner import run_cdis as run
 from tests.rgbd_fixtures import COLOR_K, depth_agreement, render_frames
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "data"
 SHIPPED = REPO / "datasets" / "slambook-rgbd-5"
 SLAMBOOK_K = ("fx=518", "fy=519", "cx=325.5", "cy=253.5")
-
-
-def run(*args: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as exit_info:
-        main(list(args))
-    captured = capsys.readouterr()
-    return int(exit_info.value.code or 0), captured.out, captured.err
 
 
 def convert(source: Path, out: Path, capsys, *options: str) -> tuple[int, str, str]:

@@ -18,9 +18,9 @@ from cdis_datasets.mesh_depth import render_depth
 from cdis_datasets.pose_files import read_rtabmap_poses
 from scipy.spatial.transform import Rotation
 
-from cdis_toolkit.cli import main
 from cdis_toolkit.mesh import write_ply
 from cdis_toolkit.scene import read_scene
+from tests.cli_runner import run_cdis as run
 from tests.rgbd_fixtures import COLOR_K, depth_agreement, render_frames
 
 BASE = "office"
@@ -30,13 +30,6 @@ T2 = np.array([[0, 0, 1, 0], [-1, 0, 0, 0], [0, -1, 0, 0], [0, 0, 0, 1]], np.flo
 LOCAL = T2.copy()
 LOCAL[:3, 3] = (0.1, 0.0, 0.3)
 """base_link -> optical frame: ROS optical rotation, 10 cm forward, 30 cm up."""
-
-
-def run(*args: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as exit_info:
-        main(list(args))
-    captured = capsys.readouterr()
-    return int(exit_info.value.code or 0), captured.out, captured.err
 
 
 def one_line_error(code: int, err: str) -> bool:

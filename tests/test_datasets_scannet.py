@@ -22,11 +22,11 @@ from cdis_datasets.sens import SensReader, decode_color, decode_depth
 from cdis_superpoints.plugin import SegsJsonBackend
 from plyfile import PlyData, PlyElement
 
-from cdis_toolkit.cli import main
 from cdis_toolkit.commands import convert as convert_module
 from cdis_toolkit.evaluation.protocols import SCANNET200_CLASS_IDS
 from cdis_toolkit.hookspecs import SceneContext
 from cdis_toolkit.scene import read_scene
+from tests.cli_runner import run_cdis as run
 from tests.sens_writer import SensFrame, SensHeaderSpec, intrinsic_matrix, write_sens
 
 REPO = Path(__file__).resolve().parents[1]
@@ -158,14 +158,6 @@ def dataset(tmp_path: Path) -> tuple[Path, Path]:
     labels = tmp_path / "labels"
     labels.mkdir()
     return scans, write_label_table(labels / "scannetv2-labels.combined.tsv")
-
-
-def run(*args: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    """Run ``cdis`` in-process; returns (exit status, stdout, stderr)."""
-    with pytest.raises(SystemExit) as exit_info:
-        main(list(args))
-    captured = capsys.readouterr()
-    return int(exit_info.value.code or 0), captured.out, captured.err
 
 
 def assert_one_line_error(status: int, stderr: str, *parts: str) -> None:

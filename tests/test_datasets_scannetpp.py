@@ -24,24 +24,16 @@ from cdis_datasets.scannetpp_gt import ClassLists, SegGroup, ground_truth
 from cdis_superpoints.plugin import SegsJsonBackend
 from scipy.spatial.transform import Rotation
 
-from cdis_toolkit.cli import main
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.evaluation.protocols import get_protocol
 from cdis_toolkit.hookspecs import SceneContext
 from cdis_toolkit.mesh import Mesh, write_ply
 from cdis_toolkit.scene import read_scene
+from tests.cli_runner import run_cdis as run
 
 REPO = Path(__file__).resolve().parents[1]
 WIDTH, HEIGHT, NUM_FRAMES = 64, 48, 25
 SQRT_HALF = float(np.sqrt(0.5))
-
-
-def run(*args: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    """Run ``cdis`` in-process; returns (exit status, stdout, stderr)."""
-    with pytest.raises(SystemExit) as exit_info:
-        main(list(args))
-    captured = capsys.readouterr()
-    return int(exit_info.value.code or 0), captured.out, captured.err
 
 
 # --------------------------------------------------------------------------------------------

@@ -6,21 +6,14 @@ import numpy as np
 import pytest
 from cdis_datasets.mesh_depth import render_depth
 
-from cdis_toolkit.cli import main
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.fusion import FusionParams, TsdfFusion, default_min_weight, fuse_frames
 from cdis_toolkit.mesh import read_ply, write_ply
 from cdis_toolkit.scene import Intrinsics, open_scene_writer, read_scene
+from tests.cli_runner import run_cdis as run
 from tests.rgbd_fixtures import COLOR_K, depth_agreement, render_frames
 
 K = Intrinsics(50.0, 50.0, 31.5, 23.5, 64, 48)
-
-
-def run(*args: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as exit_info:
-        main(list(args))
-    captured = capsys.readouterr()
-    return int(exit_info.value.code or 0), captured.out, captured.err
 
 
 def _plane_frame() -> tuple[np.ndarray, np.ndarray]:

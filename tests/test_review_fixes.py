@@ -12,19 +12,11 @@ from pathlib import Path
 import pytest
 from cdis_datasets.opencv_yaml import read_calibration
 
-from cdis_toolkit.cli import main
 from cdis_toolkit.errors import InputError
 from tests.bad_inputs import write_valid_rgbd, write_valid_scene
+from tests.cli_runner import run_cdis as run
 from tests.test_datasets_scannet import make_scan, write_label_table
 from tests.test_datasets_scannetpp import write_scene
-
-
-def run(*args: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    """``cdis ARGS`` in this process: (exit status, stdout, stderr)."""
-    with pytest.raises(SystemExit) as exit_info:
-        main(list(args))
-    captured = capsys.readouterr()
-    return int(exit_info.value.code or 0), captured.out, captured.err
 
 
 def run_process(*code_or_args: str) -> subprocess.CompletedProcess[str]:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.test_core_segment import run
+from tests.cli_runner import run_cdis as run
 
 
 @pytest.fixture(scope="module")
