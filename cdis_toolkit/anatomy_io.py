@@ -23,7 +23,6 @@ from cdis_toolkit.errors import InputError
 from cdis_toolkit.evaluation import Protocol, get_protocol
 from cdis_toolkit.evaluation.anatomy import SceneAnatomy, scene_anatomy
 from cdis_toolkit.predictions import (
-    SCANNETPP_MASK,
     PredictionSource,
     find_ground_truth,
     find_predictions,
@@ -31,6 +30,7 @@ from cdis_toolkit.predictions import (
     read_ground_truth,
     read_prediction_npz,
     read_vertex_mask,
+    vertex_mask_path,
 )
 from cdis_toolkit.scene import CdisWarning, read_scene
 from cdis_toolkit.visibility import scene_view_counts
@@ -47,13 +47,7 @@ def scene_folder_of(gt_path: Path) -> Path | None:
 
 
 def _vertex_mask(scene: str, gt_path: Path, mask_dir: Path | None) -> np.ndarray | None:
-    candidates = []
-    if mask_dir is not None:
-        candidates += [mask_dir / scene / "scans" / SCANNETPP_MASK,
-                       mask_dir / scene / SCANNETPP_MASK, mask_dir / f"{scene}.txt"]
-    if gt_path.name == "gt.txt":
-        candidates.append(gt_path.parent / SCANNETPP_MASK)
-    found = next((p for p in candidates if p.is_file()), None)
+    found = vertex_mask_path(scene, gt_path, mask_dir)
     return read_vertex_mask(found) if found is not None else None
 
 

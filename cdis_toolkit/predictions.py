@@ -63,6 +63,7 @@ __all__ = [
     "read_prediction_index",
     "read_prediction_npz",
     "read_vertex_mask",
+    "vertex_mask_path",
     "write_prediction",
 ]
 
@@ -459,7 +460,9 @@ def find_ground_truth(gt_dir: str | Path | Mapping[str, Path]) -> dict[str, Path
     return dict(sorted(found.items()))
 
 
-def _vertex_mask_path(scene: str, gt_path: Path, mask_dir: Path | None) -> Path | None:
+def vertex_mask_path(scene: str, gt_path: Path, mask_dir: Path | None) -> Path | None:
+    """The ScanNet++ vertex mask of ``scene``: under ``mask_dir`` (``--vertex-mask``) or beside
+    its ``gt.txt``; None when there is none."""
     candidates = []
     if mask_dir is not None:
         candidates += [mask_dir / scene / "scans" / SCANNETPP_MASK, mask_dir / scene / SCANNETPP_MASK,
@@ -566,7 +569,7 @@ def load_scene_tables(pred_dir: str | Path, gt_dir: str | Path | Mapping[str, Pa
     if strict:
         loaded.missing_counted, loaded.skipped = loaded.skipped, []
     mask_dir = Path(vertex_mask_dir) if vertex_mask_dir is not None else None
-    masks = {s: (_vertex_mask_path(s, ground_truth[s], mask_dir)
+    masks = {s: (vertex_mask_path(s, ground_truth[s], mask_dir)
                  if protocol.removes_masked_vertices else None) for s in scenes}
     if protocol.removes_masked_vertices:
         loaded.without_vertex_mask = [s for s in scenes if masks[s] is None]
