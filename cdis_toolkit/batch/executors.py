@@ -7,8 +7,10 @@ per worker process, not once per scene.
 
 - :class:`InProcessExecutor` (``--jobs 1``): runs each job in this process, in order — for
   debugging (breakpoints and tracebacks work as in a single-scene run).
-- :class:`ProcessPoolExecutor` (``local``, ``--jobs N``): N worker processes (``spawn``)
-  that die with this process. At most N jobs are in flight, so "running" is exact. A worker
+- :class:`ProcessPoolExecutor` (``local``, ``--jobs N``): N worker processes that die with
+  this process, forked from a fork server that has imported and warmed the segment path
+  once (:mod:`~cdis_toolkit.batch.warm`; ``spawn`` where there is no fork server). At
+  most N jobs are in flight, so "running" is exact. A worker
   that dies (killed, out of memory) breaks the pool: the pool is restarted and the scenes
   that were running are retried one at a time; one that kills its worker again fails.
 - :class:`DaskExecutor` (``dask``): a ``distributed`` client of an existing scheduler
@@ -22,6 +24,7 @@ import concurrent.futures as cf
 import ctypes
 import multiprocessing
 import os
+import select
 import signal
 import sys
 import threading
@@ -135,29 +138,60 @@ class InProcessExecutor(Executor):
 # A pool of worker processes
 
 
-def _die_with_parent(parent: int) -> None:
-    """Worker initializer: end this worker when the process that started it ends.
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    return True
+
+
+def _die_with_parent(driver: int) -> None:
+    """Worker initializer: end this worker as soon as the run that started it (pid
+    ``driver``) ends.
 
     A worker left running after its run was killed would go on writing into the output
-    folder while the next run starts. Linux: the kernel sends SIGKILL (PR_SET_PDEATHSIG);
-    elsewhere a watchdog thread polls the parent's pid.
+    folder while the next run starts. A watchdog thread waits on a pidfd of the driver
+    (Linux 5.3+: woken the moment it exits) or else polls its pid every 0.1 s, and ends this
+    process with ``os._exit``; on Linux the kernel also sends SIGKILL when the worker's own
+    parent dies (PR_SET_PDEATHSIG), whether that is the driver or its fork server.
     """
+    parent = os.getppid()
     if sys.platform.startswith("linux"):
         try:
             libc = ctypes.CDLL(None, use_errno=True)
             libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
         except (OSError, AttributeError):
             pass
-    if os.getppid() != parent:  # the parent died before prctl took effect
+    if os.getppid() != parent or not _alive(driver):  # died before prctl took effect
         os._exit(1)
+    try:
+        handle: int | None = os.pidfd_open(driver)
+    except (AttributeError, OSError):
+        handle = None
 
     def watch() -> None:
-        while True:
-            threading.Event().wait(1.0)
-            if os.getppid() != parent:
-                os._exit(1)
+        if handle is not None:
+            select.select([handle], [], [])  # readable once the driver has exited
+            os._exit(1)
+        while _alive(driver):
+            threading.Event().wait(0.1)
+        os._exit(1)
 
     threading.Thread(target=watch, name="cdis-parent-watch", daemon=True).start()
+
+
+def _worker_context() -> Any:
+    """The ``forkserver`` start method preloaded with :mod:`cdis_toolkit.batch.warm` where
+    the platform has it, else ``spawn``: with the fork server the imports and numba kernels
+    are loaded once for all workers instead of once per worker."""
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        context = multiprocessing.get_context("forkserver")
+        context.set_forkserver_preload(["cdis_toolkit.batch.warm"])
+        return context
+    return multiprocessing.get_context("spawn")
 
 
 def _warm_up() -> int:
@@ -202,7 +236,7 @@ class ProcessPoolExecutor(Executor):
     def _start(self) -> cf.ProcessPoolExecutor:
         if self._pool is None:
             self._pool = cf.ProcessPoolExecutor(
-                self.jobs, mp_context=multiprocessing.get_context("spawn"),
+                self.jobs, mp_context=_worker_context(),
                 initializer=_die_with_parent, initargs=(os.getpid(),))
         return self._pool
 

@@ -1,0 +1,61 @@
+"""Load everything a scene needs once, before the first worker process exists.
+
+The ``local`` executor starts its workers from a fork server (where the platform has one)
+that imports this module first. Importing it imports the segment path and every plugin
+module, and runs the core once on a tiny made-up scene, so that every numba kernel of the
+core is loaded (from the numba cache, or compiled into it) in the server; each worker forked from it starts with all
+of that in memory. Without it, every worker would import the modules and load each kernel
+again at its first scene (about a second per worker).
+
+The tiny scene is two frames of a flat wall 2 m in front of the camera with two rectangular
+masks, and a 20 x 20 vertex grid on the wall cut into four superpoints; its result is thrown
+away. Nothing here reads or writes a user file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Any
+
+import numpy as np
+
+__all__ = ["warm_up"]
+
+_SIZE = 32  # pixels of the made-up frames (square)
+
+
+def _tiny_scene() -> dict[str, Any]:
+    from cdis_toolkit.scene import Intrinsics
+
+    intrinsics = Intrinsics(fx=30.0, fy=30.0, cx=_SIZE / 2 - 0.5, cy=_SIZE / 2 - 0.5,
+                            width=_SIZE, height=_SIZE)
+    depths = np.full((2, _SIZE, _SIZE), 2.0, dtype=np.float32)
+    labels = np.zeros((2, _SIZE, _SIZE), dtype=np.int32)
+    labels[:, 4:28, 2:15] = 1
+    labels[:, 4:28, 17:30] = 2
+    poses = np.stack([np.eye(4), np.eye(4)])
+    poses[1, 0, 3] = 0.02
+    grid = np.linspace(-0.9, 0.9, 20)
+    x, y = np.meshgrid(grid, grid)
+    vertices = np.column_stack([x.ravel(), y.ravel(), np.full(x.size, 2.0)])
+    superpoints = (x.ravel() > 0).astype(np.int64) + 2 * (y.ravel() > 0)
+    return {"depths": depths, "poses": poses, "intrinsics": intrinsics, "label_maps": labels,
+            "vertices": vertices, "superpoints": superpoints}
+
+
+def warm_up() -> None:
+    """Import the segment path and the plugins, and run the core once on the tiny scene."""
+    import cdis_toolkit.segmentation  # noqa: F401
+    from cdis_toolkit.core import CdisParams, segment_scene
+    from cdis_toolkit.registry import get_registry
+
+    get_registry().table  # noqa: B018 - imports every plugin module
+
+    params = CdisParams(pixel_stride=1, min_mask_pixels=10, min_match_pixels=4,
+                        min_instance_vertices=4)
+    segment_scene(**_tiny_scene(), params=params)
+
+
+# a failed warm-up only costs time: the scenes report their own errors
+with contextlib.suppress(Exception):
+    warm_up()
