@@ -195,10 +195,10 @@ def _worker_context() -> Any:
 
 
 def _warm_up() -> int:
-    """Run once per new worker: load the modules a scene needs (numba kernels load from
-    their cache at the first call)."""
-    import cdis_toolkit.core  # noqa: F401
-    import cdis_toolkit.segmentation  # noqa: F401
+    """Run once per new worker, before its first scene: :mod:`cdis_toolkit.batch.warm` (the
+    segment path, the plugins and the core's numba kernels loaded). A worker forked from
+    the preloaded fork server has it already, and this returns at once."""
+    import cdis_toolkit.batch.warm  # noqa: F401
 
     return os.getpid()
 
