@@ -1,10 +1,15 @@
-"""Build hook for the one optional C extension; all metadata is in pyproject.toml.
+"""Build hook for the optional C extensions; all metadata is in pyproject.toml.
 
 ``cdis_toolkit._segmentator`` holds the loops of the ScanNet Segmentator (vertex normals,
 edge weights, union-find) compiled ahead of time, so that ``cdis superpoints`` runs without
-importing numba. It is optional: where no C compiler is available the install still succeeds
-and the numpy / numba versions of the same loops are used instead. No fused multiply-add
-(``-ffp-contract=off``), so the float32 results equal theirs bit for bit.
+importing numba. ``cdis_toolkit._kernels`` holds the loops of the CDIS core that numba would
+otherwise compile on a first run (tracking histograms and matching, mask counting, the
+merging opportunities) and the triangle z-buffer of ``cdis render`` and the synthetic scenes,
+so that the first ``cdis demo`` or ``cdis segment`` in a fresh environment costs no
+compilation. Both are optional: where no C compiler is available the install still succeeds
+and the numpy / numba versions of the same loops are used instead (setting the environment
+variable ``CDIS_NO_EXTENSION=1`` makes ``_kernels`` unimportable, so the numba kernels run).
+No fused multiply-add (``-ffp-contract=off``), so the float results equal theirs bit for bit.
 """
 
 import sys
@@ -13,5 +18,9 @@ from setuptools import Extension, setup
 
 FLAGS = [] if sys.platform == "win32" else ["-ffp-contract=off"]
 
-setup(ext_modules=[Extension("cdis_toolkit._segmentator", ["cdis_toolkit/_segmentator.c"],
-                             extra_compile_args=FLAGS, optional=True)])
+setup(ext_modules=[
+    Extension("cdis_toolkit._segmentator", ["cdis_toolkit/_segmentator.c"],
+              extra_compile_args=FLAGS, optional=True),
+    Extension("cdis_toolkit._kernels", ["cdis_toolkit/_kernels.c"],
+              extra_compile_args=FLAGS, optional=True),
+])

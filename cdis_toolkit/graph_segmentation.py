@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from cdis_toolkit.errors import InputError
+from cdis_toolkit.native import extension
 
 __all__ = ["relabel_first_occurrence", "segment_graph", "sort_edges"]
 
@@ -109,12 +110,11 @@ def segment_sorted(a: np.ndarray, b: np.ndarray, w: np.ndarray, order: np.ndarra
     install time (no numba import: ``cdis superpoints`` starts in a fraction of a second),
     else the same algorithm as a numba kernel; both give the same roots.
     """
-    try:
-        from cdis_toolkit._segmentator import segment_sorted as compiled
-    except ImportError:  # installed without a C compiler
+    compiled = extension("_segmentator")
+    if compiled is None:  # installed without a C compiler
         from cdis_toolkit.graph_kernels import segment_sorted_kernel
 
         roots[:] = segment_sorted_kernel(a, b, w, order, num_vertices, k_thresh, min_size)
         return
-    compiled(a, b, w, np.ascontiguousarray(order, np.int64), num_vertices,
+    compiled.segment_sorted(a, b, w, np.ascontiguousarray(order, np.int64), num_vertices,
              float(k_thresh), min_size, roots)

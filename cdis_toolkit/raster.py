@@ -1,4 +1,4 @@
-"""The triangle z-buffer kernel (numba) behind every picture and synthetic frame.
+"""The triangle z-buffer kernel behind every picture and synthetic frame.
 
 :func:`rasterize_triangles` samples each triangle at the pixel centres it covers (pixel
 (u, v) at integer image coordinates), interpolates depth perspective-correctly (1/z is
@@ -6,6 +6,12 @@ affine in the image) and keeps, per pixel, the nearest triangle; triangles are d
 index order and a tie goes to the lower index. It runs without the GIL, so frames can be
 rasterised in parallel threads. :func:`cdis_toolkit.render.rasterize` and the synthetic
 scene generator both draw with it.
+
+The loop runs in the compiled extension ``cdis_toolkit._kernels`` (see setup.py) where it
+was built and the buffers have the dtypes below, else in the numba kernel
+``_rasterize_triangles``, which draws the same pixels bit for bit (it is the reference of
+tests/test_kernels_c.py); the extension saves its compilation on a first run.
+``CDIS_NO_EXTENSION=1`` in the environment selects numba.
 """
 
 from __future__ import annotations
@@ -15,7 +21,14 @@ import math
 import numba
 import numpy as np
 
+from cdis_toolkit.native import extension
+
 __all__ = ["rasterize_triangles"]
+
+_compiled = extension("_kernels")  # the C twins (cdis_toolkit/_kernels.c), or None
+
+_NATIVE = (np.float64, np.int64, np.bool_, np.float64, np.int64, np.float32)
+"""dtypes of points, faces, draw, depth, face and weights that the C twin takes."""
 
 
 @numba.njit(cache=True, nogil=True)
@@ -33,11 +46,10 @@ def _project(points: np.ndarray, fx: float, fy: float, cx: float, cy: float,
     return u, v
 
 
-@numba.njit(cache=True, nogil=True)
 def rasterize_triangles(points: np.ndarray, faces: np.ndarray, draw: np.ndarray, fx: float,
                         fy: float, cx: float, cy: float, near: float, tolerance: float,
                         min_area: float, depth: np.ndarray, face: np.ndarray,
-                        weights: np.ndarray) -> None:  # pragma: no cover - compiled
+                        weights: np.ndarray) -> None:
     """Z-buffer the triangles ``faces`` of camera-frame ``points`` into the given buffers.
 
     ``points`` float64 Nx3 metres in the camera (OpenCV axes: x right, y down, z forward),
@@ -52,7 +64,25 @@ def rasterize_triangles(points: np.ndarray, faces: np.ndarray, draw: np.ndarray,
     float64 HxW metres (start at +inf), ``face`` int HxW face index (start at -1, kept where
     nothing is drawn) and ``weights`` float32 HxWx3, the perspective-correct barycentric
     weights of the face's vertices at the pixel centre; pass a 0x0x3 array to skip them.
+
+    C-contiguous float64 points, int64 faces, bool draw, float64 depth, int64 face and
+    float32 weights go to the compiled twin; other dtypes or layouts to the numba kernel.
     """
+    arrays = (points, faces, draw, depth, face, weights)
+    native = _compiled is not None and all(
+        isinstance(a, np.ndarray) and a.dtype == dtype and a.flags.c_contiguous
+        for a, dtype in zip(arrays, _NATIVE, strict=True))
+    kernel = _compiled.rasterize_triangles if native else _rasterize_triangles
+    kernel(points, faces, draw, fx, fy, cx, cy, near, tolerance, min_area, depth, face,
+           weights)
+
+
+@numba.njit(cache=True, nogil=True)
+def _rasterize_triangles(points: np.ndarray, faces: np.ndarray, draw: np.ndarray, fx: float,
+                         fy: float, cx: float, cy: float, near: float, tolerance: float,
+                         min_area: float, depth: np.ndarray, face: np.ndarray,
+                         weights: np.ndarray) -> None:  # pragma: no cover - compiled
+    """The numba kernel of :func:`rasterize_triangles` (same arguments)."""
     height, width = depth.shape
     with_weights = weights.shape[0] > 0
     u, v = _project(points, fx, fy, cx, cy, near)

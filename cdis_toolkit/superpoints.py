@@ -24,7 +24,6 @@ connected part turned to face the cloud's centre), and the same weights and merg
 
 from __future__ import annotations
 
-import importlib
 import json
 from collections.abc import Mapping
 from pathlib import Path
@@ -40,6 +39,7 @@ from cdis_toolkit.errors import InputError
 from cdis_toolkit.graph_segmentation import relabel_first_occurrence, segment_graph
 from cdis_toolkit.jsonfile import read_json_object
 from cdis_toolkit.mesh import Mesh
+from cdis_toolkit.native import extension
 
 __all__ = [
     "SEGMENTATOR_PARAMS",
@@ -116,10 +116,7 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 def _compiled() -> Any:
     """The compiled loops (``cdis_toolkit._segmentator``, see setup.py), or None where the
     package was installed without a C compiler (the numpy code below then runs)."""
-    try:
-        return importlib.import_module("cdis_toolkit._segmentator")
-    except ImportError:
-        return None
+    return extension("_segmentator")
 
 
 _MAX_BLEND_ROUNDS = 64

@@ -14,6 +14,11 @@ raw ids only found between grid pixels map to "no mask" (such masks are thinner 
 grid and far below any useful minimum area); they are counted as ``dropped_thin``, so that
 every mask of the input is accounted for: masks in the label maps = kept + dropped_small +
 dropped_border + dropped_thin.
+
+The counting loop runs in the compiled extension ``cdis_toolkit._kernels`` (see setup.py)
+where it was built, else in the numba kernel below, which gives the same counts (it is the
+reference of tests/test_kernels_c.py); the extension saves its compilation on a first run.
+``CDIS_NO_EXTENSION=1`` in the environment selects numba.
 """
 
 from __future__ import annotations
@@ -25,8 +30,11 @@ import numpy as np
 
 from cdis_toolkit.core.chunks import for_chunks
 from cdis_toolkit.core.params import CdisParams
+from cdis_toolkit.native import extension
 
 __all__ = ["FrameLabels", "index_labels"]
+
+_compiled = extension("_kernels")  # the C twins (cdis_toolkit/_kernels.c), or None
 
 
 @dataclass(frozen=True)
@@ -144,8 +152,11 @@ def index_labels(labels: np.ndarray, params: CdisParams) -> FrameLabels:
     total = int(raw_offsets[-1])
     area, border, first = (np.zeros(total, dtype=np.int64) for _ in range(3))
     thin = np.zeros(frames, dtype=np.int64)
-    for_chunks(frames, lambda a, b: _count_masks(labels, stride, raw_offsets, band_x, band_y,
-                                                 a, b, area, border, first, thin))
+    native = (_compiled is not None and labels.dtype.kind in "iu"
+              and labels.flags.c_contiguous)  # other layouts: numba compiles them
+    kernel = _compiled.count_masks if native else _count_masks
+    for_chunks(frames, lambda a, b: kernel(labels, stride, raw_offsets, band_x, band_y,
+                                           a, b, area, border, first, thin))
     dropped_thin = int(thin.sum())
 
     present = area > 0

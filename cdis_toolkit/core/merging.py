@@ -21,6 +21,12 @@ compared directly (they are distinct objects by construction).
 Everything is sparse-matrix algebra: sets are rows of a CSR matrix (identities x
 superpoints), intersections one sparse product per level, and the union-find step a
 connected-components pass over the accepted pairs.
+
+The one loop that is not sparse algebra (the opportunities of :func:`consistent_counts`)
+runs in the compiled extension ``cdis_toolkit._kernels`` (see setup.py) where it was built,
+else in the numba kernel below, which gives the same counts (the reference of
+tests/test_kernels_c.py); the extension saves its compilation on a first run.
+``CDIS_NO_EXTENSION=1`` in the environment selects numba.
 """
 
 from __future__ import annotations
@@ -32,8 +38,12 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from cdis_toolkit.native import extension
+
 __all__ = ["Merged", "consistent_counts", "join_pairs", "merge_tracks", "superpoint_sets",
            "track_matrices"]
+
+_compiled = extension("_kernels")  # the C twins (cdis_toolkit/_kernels.c), or None
 
 
 @dataclass(frozen=True)
@@ -105,9 +115,14 @@ def consistent_counts(counts: sp.csr_matrix, presence: sp.csr_matrix, seen_frame
     presence.sort_indices()
     num_frames = presence.shape[1]
     seen_indptr = np.searchsorted(seen_frame, np.arange(num_frames + 1)).astype(np.int64)
-    chances = _opportunities(counts.indptr.astype(np.int64), counts.indices.astype(np.int64),
-                             presence.indptr.astype(np.int64), presence.indices.astype(np.int64),
-                             seen_indptr, seen_superpoint.astype(np.int64), counts.shape[1])
+    csr = (counts.indptr.astype(np.int64), counts.indices.astype(np.int64),
+           presence.indptr.astype(np.int64), presence.indices.astype(np.int64),
+           seen_indptr, seen_superpoint.astype(np.int64))
+    if _compiled is not None:
+        chances = np.empty(len(csr[1]), dtype=np.int64)
+        _compiled.opportunities(*csr, counts.shape[1], chances)
+    else:
+        chances = _opportunities(*csr, counts.shape[1])
     kept = counts.copy()
     kept.data = np.where(kept.data >= min_ratio * chances, kept.data, 0).astype(np.int64)
     kept.eliminate_zeros()

@@ -23,6 +23,11 @@ both areas at once, so the IoU of Eq. 1 is computed over the pixels where the wa
 defined. A match also needs ``min_match_pixels`` of overlap. The histograms do not
 depend on track ids, so all (t, tp) pairs are computed in parallel up front; only the
 greedy matching runs frame after frame.
+
+The loops run in the compiled extension ``cdis_toolkit._kernels`` (see setup.py) where it
+was built, else in the numba kernels below, which compute the same outputs bit for bit
+(they are the reference of tests/test_kernels_c.py); the extension saves their
+compilation on a first run. ``CDIS_NO_EXTENSION=1`` in the environment selects numba.
 """
 
 from __future__ import annotations
@@ -35,9 +40,12 @@ import numpy as np
 from cdis_toolkit.core.chunks import for_chunks
 from cdis_toolkit.core.labels import FrameLabels
 from cdis_toolkit.core.params import CdisParams
+from cdis_toolkit.native import extension
 from cdis_toolkit.scene import Intrinsics
 
 __all__ = ["Tracks", "frame_pairs", "pair_histograms", "track_masks"]
+
+_compiled = extension("_kernels")  # the C twins (cdis_toolkit/_kernels.c), or None
 
 _HISTOGRAM_CELLS = 1 << 23
 """Frames are tracked in chunks whose pair histograms hold at most this many int32 cells
@@ -134,13 +142,17 @@ def pair_histograms(depths: np.ndarray, labels: np.ndarray, frame_labels: FrameL
     world_to_camera = np.linalg.inv(poses)
     transforms = np.ascontiguousarray(world_to_camera[pair_tp] @ poses[pair_t])
     hist = np.zeros(hist_offsets[-1], dtype=np.int32)
+    native = (_compiled is not None and depths.dtype == np.float32
+              and labels.dtype.kind in "iu" and depths.flags.c_contiguous
+              and labels.flags.c_contiguous)  # other layouts: numba compiles them
+    kernel = _compiled.histograms if native else _histograms
 
     def pairs(first: int, last: int) -> None:
-        _histograms(depths, labels, frame_labels.lut, frame_labels.raw_offsets, counts,
-                    transforms, pair_t, pair_tp, hist_offsets,
-                    params.stride_for(intrinsics.width), params.warp_tolerance,
-                    intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, first, last,
-                    hist)
+        kernel(depths, labels, frame_labels.lut, frame_labels.raw_offsets, counts,
+               transforms, pair_t, pair_tp, hist_offsets,
+               params.stride_for(intrinsics.width), params.warp_tolerance,
+               intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, first, last,
+               hist)
 
     for_chunks(len(pair_t), pairs)
     return hist, hist_offsets
@@ -274,6 +286,8 @@ def _tracks_by_warping(depths: np.ndarray, labels: np.ndarray, frame_labels: Fra
     track_of = np.full(frame_labels.num_slots, -1, dtype=np.int64)
     taken = np.full(frame_labels.num_slots, -1, dtype=np.int64)
     next_track = 0
+    match, new_tracks = ((_compiled.match, _compiled.new_tracks) if _compiled is not None
+                         else (_match, _new_tracks))
     for first, last in _chunks(cells, _HISTOGRAM_CELLS):
         chosen = slice(*np.searchsorted(pair_t, [first, last]))
         hist, hist_offsets = pair_histograms(depths, labels, frame_labels, poses, intrinsics,
@@ -283,11 +297,11 @@ def _tracks_by_warping(depths: np.ndarray, labels: np.ndarray, frame_labels: Fra
         for t in range(first, last):
             inside = slice(*np.searchsorted(pair_t[chosen], [t, t + 1]))
             start, stop = inside.start, inside.stop
-            next_track = _match(hist, hist_offsets[start:stop + 1], pair_t[chosen][inside],
-                                pair_tp[chosen][inside], counts, offsets,
-                                float(params.tau_iou2d), min_pixels, track_of, taken,
-                                next_track)
-            next_track = _new_tracks(counts, offsets, t, t + 1, track_of, next_track)
+            next_track = match(hist, hist_offsets[start:stop + 1], pair_t[chosen][inside],
+                               pair_tp[chosen][inside], counts, offsets,
+                               float(params.tau_iou2d), min_pixels, track_of, taken,
+                               next_track)
+            next_track = new_tracks(counts, offsets, t, t + 1, track_of, next_track)
     return track_of, next_track
 
 

@@ -1,0 +1,1072 @@
+/* The loops of the CDIS core and of the triangle rasteriser, compiled ahead of time
+ * (module cdis_toolkit._kernels, built by setup.py where a C compiler is available).
+ *
+ * Why: on a first run numba compiles every kernel it meets, seconds each (the first
+ * ``cdis demo`` paid about as much in compilation as in work). Each function here is the
+ * same computation as the numba kernel it is named after, float operation by operation in
+ * the same order and precision (built with -ffp-contract=off: no fused multiply-add), with
+ * the same tie order, so the outputs are identical; the numba kernels stay as the fallback
+ * and as the reference the tests compare against.
+ *
+ * histograms(...)       cdis_toolkit.core.tracking._histograms
+ * match(...)            cdis_toolkit.core.tracking._match (and its _descending_order)
+ * new_tracks(...)       cdis_toolkit.core.tracking._new_tracks
+ * count_masks(...)      cdis_toolkit.core.labels._count_masks
+ * opportunities(..., out)  cdis_toolkit.core.merging._opportunities (writes ``out``
+ *                       instead of returning it)
+ * rasterize_triangles(...) cdis_toolkit.raster._rasterize_triangles (and its _project)
+ *
+ * Arguments are the numba kernels' arguments, in the same order. Arrays must be
+ * C-contiguous with the dtypes of the core (checked: TypeError for a wrong dtype, ValueError
+ * for a wrong layout or shape); label maps may be of any integer type (uint64 ids above
+ * 2^63 - 1 read as negative, i.e. "no mask"). Indices read from the data are checked where
+ * the numba kernels trust them (ValueError instead of a write out of bounds); divisions by
+ * zero raise ZeroDivisionError where numba's would. Where numba's behaviour is undefined
+ * (a NaN image coordinate turned into an index by the tracker) the pixel is skipped. The GIL
+ * is released while a loop runs, so core/chunks.py can run calls on threads.
+ *
+ * Importing the module raises ImportError when the environment variable CDIS_NO_EXTENSION
+ * is set to a non-empty value other than "0": the numba kernels then run (for tests and for
+ * comparing the two).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* ------------------------------------------------------------------------------------------
+ * Arguments: buffers with checked dtype, layout and shape. */
+
+#define MAX_BUFFERS 16
+
+typedef struct {
+    Py_buffer views[MAX_BUFFERS];
+    int count;
+    const char *function;
+} Held;
+
+static void release_all(Held *held) {
+    for (int i = 0; i < held->count; i++) {
+        PyBuffer_Release(&held->views[i]);
+    }
+    held->count = 0;
+}
+
+/* 'f' float, 'i' signed integer, 'u' unsigned integer, '?' bool, 0 anything else */
+static char format_kind(const char *format) {
+    if (format == NULL) {
+        return 'u';
+    }
+    if (*format == '@' || *format == '=') {
+        format++;
+    }
+#if PY_LITTLE_ENDIAN
+    else if (*format == '<') {
+        format++;
+    }
+#endif
+    if (format[0] == '\0' || format[1] != '\0') {
+        return 0;
+    }
+    switch (format[0]) {
+    case 'f': case 'd':
+        return 'f';
+    case 'b': case 'h': case 'i': case 'l': case 'q': case 'n':
+        return 'i';
+    case 'B': case 'H': case 'I': case 'L': case 'Q': case 'N':
+        return 'u';
+    case '?':
+        return '?';
+    default:
+        return 0;
+    }
+}
+
+static const char *dtype_name(char kind, Py_ssize_t itemsize) {
+    switch (kind) {
+    case 'f': return itemsize == 4 ? "float32" : "float64";
+    case 'i': return itemsize == 4 ? "int32" : "int64";
+    case '?': return "bool";
+    default: return "integer";
+    }
+}
+
+/* The buffer of ``obj`` as a C-contiguous ``ndim``-d array of ``kind`` (``itemsize`` bytes;
+ * kind 'I': any integer type, any size); NULL with an exception set otherwise. */
+static Py_buffer *array_arg(Held *held, PyObject *obj, const char *name, char kind,
+                            Py_ssize_t itemsize, int ndim, int writable) {
+    if (held->count >= MAX_BUFFERS) {
+        PyErr_SetString(PyExc_RuntimeError, "too many array arguments");
+        return NULL;
+    }
+    if (!PyObject_CheckBuffer(obj)) {
+        PyErr_Format(PyExc_TypeError, "%s: %s must be a numpy array, not %.100s",
+                     held->function, name, Py_TYPE(obj)->tp_name);
+        return NULL;
+    }
+    Py_buffer *view = &held->views[held->count];
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) != 0) {
+        PyErr_Clear();
+        PyErr_Format(PyExc_ValueError, "%s: %s must be a C-contiguous%s array",
+                     held->function, name, writable ? " writable" : "");
+        return NULL;
+    }
+    held->count++;
+    char got = format_kind(view->format);
+    int ok = kind == 'I' ? (got == 'i' || got == 'u') &&
+                               (view->itemsize == 1 || view->itemsize == 2 ||
+                                view->itemsize == 4 || view->itemsize == 8)
+                         : got == kind && view->itemsize == itemsize;
+    if (!ok) {
+        PyErr_Format(PyExc_TypeError, "%s: %s must be a %s array, not of format '%s'",
+                     held->function, name, dtype_name(kind, itemsize),
+                     view->format ? view->format : "B");
+        return NULL;
+    }
+    if (view->ndim != ndim) {
+        PyErr_Format(PyExc_ValueError, "%s: %s must have %d dimension(s), not %d",
+                     held->function, name, ndim, view->ndim);
+        return NULL;
+    }
+    return view;
+}
+
+static Py_ssize_t length(const Py_buffer *view) { return view->shape[0]; }
+
+static int fail(Held *held, const char *message) {
+    PyErr_Format(PyExc_ValueError, "%s: %s", held->function, message);
+    return 0;
+}
+
+/* A label of a map of any integer type (``code``: itemsize, negative when unsigned). */
+static inline int64_t label_at(const void *labels, int code, Py_ssize_t i) {
+    switch (code) {
+    case 1: return ((const int8_t *)labels)[i];
+    case 2: return ((const int16_t *)labels)[i];
+    case 4: return ((const int32_t *)labels)[i];
+    case -1: return ((const uint8_t *)labels)[i];
+    case -2: return ((const uint16_t *)labels)[i];
+    case -4: return ((const uint32_t *)labels)[i];
+    default: return ((const int64_t *)labels)[i]; /* int64, uint64 */
+    }
+}
+
+static int label_code(const Py_buffer *view) {
+    int size = (int)view->itemsize;
+    return format_kind(view->format) == 'u' ? -size : size;
+}
+
+/* ``ranges`` (int64, n + 1 entries used from ``first``) is non-decreasing from >= 0 to at
+ * most ``bound`` over frames first..last-1. */
+static int frame_ranges_ok(const int64_t *ranges, Py_ssize_t first, Py_ssize_t last,
+                           int64_t bound) {
+    for (Py_ssize_t t = first; t < last; t++) {
+        if (ranges[t] < 0 || ranges[t + 1] < ranges[t] || ranges[t + 1] > bound) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* Whether ``count`` cells from ``base`` fit in ``size`` cells (no overflow). */
+static int cells_fit(int64_t base, int64_t rows, int64_t columns, int64_t size) {
+    if (base < 0 || rows < 0 || columns < 0 || base > size) {
+        return 0;
+    }
+    return columns == 0 || rows <= (size - base) / columns;
+}
+
+/* Whether slots first..first+count (a frame's "no mask" slot and its masks) lie in
+ * 0..size-1. */
+static int slots_fit(int64_t first, int64_t count, Py_ssize_t size) {
+    return first >= 0 && count >= 0 && first < size && count < size - first;
+}
+
+enum { OK = 0, BAD_LABEL, BAD_INDEX, ZERO_DIVISION };
+
+static PyObject *finish(Held *held, int status, const char *bad) {
+    release_all(held);
+    if (status == ZERO_DIVISION) {
+        PyErr_SetString(PyExc_ZeroDivisionError, "division by zero");
+        return NULL;
+    }
+    if (status != OK) {
+        PyErr_Format(PyExc_ValueError, "%s: %s", held->function, bad);
+        return NULL;
+    }
+    Py_RETURN_NONE;
+}
+
+/* ------------------------------------------------------------------------------------------
+ * Tracking (core/tracking.py). */
+
+typedef struct {
+    const float *depths;
+    const void *labels;
+    int code;
+    const int32_t *lut;
+    const int64_t *raw_offsets, *counts, *pair_t, *pair_tp, *hist_offsets;
+    const double *transforms;
+    Py_ssize_t height, width, frame_pixels;
+    int64_t stride;
+    double tolerance, fx, fy, cx, cy;
+    int32_t *hist;
+} HistogramJob;
+
+static int histogram_pairs(const HistogramJob *job, Py_ssize_t first, Py_ssize_t last,
+                           double *rx) {
+    const Py_ssize_t height = job->height, width = job->width, stride = job->stride;
+    const double fx = job->fx, fy = job->fy, cx = job->cx, cy = job->cy;
+    const double tolerance = job->tolerance;
+    const void *labels = job->labels;
+    const int code = job->code;
+    const int32_t *lut = job->lut;
+    if (first < last && height > 0 && fy == 0.0) {
+        return ZERO_DIVISION; /* numba's (y - cy) / fy */
+    }
+    for (Py_ssize_t x = 0; x < width; x++) {
+        rx[x] = ((double)x - cx) / fx;
+    }
+    for (Py_ssize_t p = first; p < last; p++) {
+        int64_t t = job->pair_t[p], tp = job->pair_tp[p];
+        const double *m = job->transforms + 16 * p;
+        double m00 = m[0], m01 = m[1], m02 = m[2], m03 = m[3];
+        double m10 = m[4], m11 = m[5], m12 = m[6], m13 = m[7];
+        double m20 = m[8], m21 = m[9], m22 = m[10], m23 = m[11];
+        int64_t rows = job->counts[t], columns = job->counts[tp] + 1;
+        int32_t *hist = job->hist + job->hist_offsets[p];
+        int64_t raw_t0 = job->raw_offsets[t], raw_tn = job->raw_offsets[t + 1] - raw_t0;
+        int64_t raw_p0 = job->raw_offsets[tp], raw_pn = job->raw_offsets[tp + 1] - raw_p0;
+        const float *depth_t = job->depths + t * job->frame_pixels;
+        const float *depth_p = job->depths + tp * job->frame_pixels;
+        Py_ssize_t labels_t = t * job->frame_pixels, labels_p = tp * job->frame_pixels;
+        for (Py_ssize_t y = 0; y < height; y += stride) {
+            double ry = ((double)y - cy) / fy;
+            for (Py_ssize_t x = 0; x < width; x += stride) {
+                float d = depth_t[y * width + x];
+                if (!(d > 0.0)) {
+                    continue;
+                }
+                double px = rx[x] * d;
+                double py = ry * d;
+                double zq = m20 * px + m21 * py + m22 * d + m23;
+                if (!(zq > 0.0)) {
+                    continue;
+                }
+                double iz = 1.0 / zq;
+                double u = floor((m00 * px + m01 * py + m02 * d + m03) * iz * fx + cx + 0.5);
+                if (!(u >= 0) || u >= (double)width) { /* NaN: skipped */
+                    continue;
+                }
+                double v = floor((m10 * px + m11 * py + m12 * d + m13) * iz * fy + cy + 0.5);
+                if (!(v >= 0) || v >= (double)height) {
+                    continue;
+                }
+                Py_ssize_t iu = (Py_ssize_t)u, iv = (Py_ssize_t)v;
+                float dq = depth_p[iv * width + iu];
+                if (!(dq > 0.0) || fabs(zq - dq) > tolerance) {
+                    continue;
+                }
+                int64_t raw = label_at(labels, code, labels_t + y * width + x);
+                int64_t a = 0 < raw && raw < raw_tn ? lut[raw_t0 + raw] : 0;
+                raw = label_at(labels, code, labels_p + iv * width + iu);
+                int64_t b = 0 < raw && raw < raw_pn ? lut[raw_p0 + raw] : 0;
+                if (a < 0 || a > rows || b < 0 || b >= columns) {
+                    return BAD_LABEL;
+                }
+                hist[a * columns + b] += 1;
+            }
+        }
+    }
+    return OK;
+}
+
+static PyObject *histograms(PyObject *self, PyObject *args) {
+    PyObject *o_depths, *o_labels, *o_lut, *o_raw, *o_counts, *o_transforms, *o_t, *o_tp;
+    PyObject *o_offsets, *o_hist;
+    long long stride, first, last;
+    HistogramJob job;
+    Held held = {.count = 0, .function = "histograms"};
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOLdddddLLO:histograms", &o_depths, &o_labels, &o_lut,
+                          &o_raw, &o_counts, &o_transforms, &o_t, &o_tp, &o_offsets, &stride,
+                          &job.tolerance, &job.fx, &job.fy, &job.cx, &job.cy, &first, &last,
+                          &o_hist)) {
+        return NULL;
+    }
+    Py_buffer *depths = array_arg(&held, o_depths, "depths", 'f', 4, 3, 0);
+    Py_buffer *labels = depths ? array_arg(&held, o_labels, "labels", 'I', 0, 3, 0) : NULL;
+    Py_buffer *lut = labels ? array_arg(&held, o_lut, "lut", 'i', 4, 1, 0) : NULL;
+    Py_buffer *raw = lut ? array_arg(&held, o_raw, "raw_offsets", 'i', 8, 1, 0) : NULL;
+    Py_buffer *counts = raw ? array_arg(&held, o_counts, "counts", 'i', 8, 1, 0) : NULL;
+    Py_buffer *transforms =
+        counts ? array_arg(&held, o_transforms, "transforms", 'f', 8, 3, 0) : NULL;
+    Py_buffer *pair_t = transforms ? array_arg(&held, o_t, "pair_t", 'i', 8, 1, 0) : NULL;
+    Py_buffer *pair_tp = pair_t ? array_arg(&held, o_tp, "pair_tp", 'i', 8, 1, 0) : NULL;
+    Py_buffer *offsets =
+        pair_tp ? array_arg(&held, o_offsets, "hist_offsets", 'i', 8, 1, 0) : NULL;
+    Py_buffer *hist = offsets ? array_arg(&held, o_hist, "hist", 'i', 4, 1, 1) : NULL;
+    if (hist == NULL) {
+        release_all(&held);
+        return NULL;
+    }
+    Py_ssize_t frames = depths->shape[0], pairs = length(pair_t);
+    job.height = depths->shape[1];
+    job.width = depths->shape[2];
+    job.frame_pixels = job.height * job.width;
+    int ok = 1;
+    if (memcmp(labels->shape, depths->shape, 3 * sizeof(Py_ssize_t)) != 0) {
+        ok = fail(&held, "labels and depths differ in shape");
+    } else if (length(counts) != frames || length(raw) != frames + 1) {
+        ok = fail(&held, "counts / raw_offsets do not match the frames");
+    } else if (transforms->shape[0] != pairs || transforms->shape[1] != 4 ||
+               transforms->shape[2] != 4 || length(pair_tp) != pairs ||
+               length(offsets) < pairs) {
+        ok = fail(&held, "transforms / pair_tp / hist_offsets do not match pair_t");
+    } else if (stride < 1) {
+        ok = fail(&held, "stride must be at least 1");
+    } else if (first < 0 || last < first || last > pairs) {
+        ok = fail(&held, "first..last is not a range of the pairs");
+    }
+    const int64_t *pt = (const int64_t *)pair_t->buf, *ptp = (const int64_t *)pair_tp->buf;
+    const int64_t *cnt = (const int64_t *)counts->buf, *ro = (const int64_t *)raw->buf;
+    const int64_t *ho = (const int64_t *)offsets->buf;
+    for (Py_ssize_t p = (Py_ssize_t)first; ok && p < (Py_ssize_t)last; p++) {
+        int64_t t = pt[p], tp = ptp[p];
+        if (t < 0 || t >= frames || tp < 0 || tp >= frames) {
+            ok = fail(&held, "a frame index of pair_t / pair_tp is out of range");
+        } else if (cnt[t] < 0 || cnt[tp] < 0 ||
+                   !cells_fit(ho[p], cnt[t] + 1, cnt[tp] + 1, length(hist))) {
+            ok = fail(&held, "a pair's histogram does not fit in hist");
+        } else if (!frame_ranges_ok(ro, t, t + 1, length(lut)) ||
+                   !frame_ranges_ok(ro, tp, tp + 1, length(lut))) {
+            ok = fail(&held, "raw_offsets are not ranges of the lut");
+        }
+    }
+    if (!ok) {
+        release_all(&held);
+        return NULL;
+    }
+    job.depths = (const float *)depths->buf;
+    job.labels = labels->buf;
+    job.code = label_code(labels);
+    job.lut = (const int32_t *)lut->buf;
+    job.raw_offsets = ro;
+    job.counts = cnt;
+    job.pair_t = pt;
+    job.pair_tp = ptp;
+    job.hist_offsets = ho;
+    job.transforms = (const double *)transforms->buf;
+    job.stride = stride;
+    job.hist = (int32_t *)hist->buf;
+    double *rx = (double *)malloc(sizeof(double) * (size_t)(job.width > 0 ? job.width : 1));
+    if (rx == NULL) {
+        release_all(&held);
+        return PyErr_NoMemory();
+    }
+    int status;
+    Py_BEGIN_ALLOW_THREADS
+    status = histogram_pairs(&job, (Py_ssize_t)first, (Py_ssize_t)last, rx);
+    Py_END_ALLOW_THREADS
+    free(rx);
+    return finish(&held, status, "a lut entry is not a compact id of its frame");
+}
+
+/* Indices of values[0..n-1] by value descending, ties in index order: the bottom-up merge
+ * sort of tracking._descending_order. Returns the array holding the result. */
+static int64_t *descending_order(const double *values, Py_ssize_t n, int64_t *order,
+                                 int64_t *spare) {
+    for (Py_ssize_t i = 0; i < n; i++) {
+        order[i] = i;
+    }
+    for (Py_ssize_t width = 1; width < n; width *= 2) {
+        for (Py_ssize_t lo = 0; lo < n; lo += 2 * width) {
+            Py_ssize_t mid = lo + width < n ? lo + width : n;
+            Py_ssize_t hi = lo + 2 * width < n ? lo + 2 * width : n;
+            Py_ssize_t i = lo, j = mid, k = lo;
+            while (i < mid && j < hi) {
+                if (values[order[j]] > values[order[i]]) { /* the right run only when strictly */
+                    spare[k++] = order[j++];
+                } else {
+                    spare[k++] = order[i++];
+                }
+            }
+            while (i < mid) {
+                spare[k++] = order[i++];
+            }
+            while (j < hi) {
+                spare[k++] = order[j++];
+            }
+        }
+        int64_t *swap = order;
+        order = spare;
+        spare = swap;
+    }
+    return order;
+}
+
+typedef struct {
+    const int32_t *hist;
+    const int64_t *hist_offsets, *pair_t, *pair_tp, *counts, *offsets;
+    Py_ssize_t pairs, hist_size, slots, taken_size;
+    double tau;
+    int64_t min_pixels;
+    int64_t *track_of, *taken;
+} MatchJob;
+
+/* One frame's pairs p..last-1 (Eq. 2); scratch arrays sized for its candidates. */
+static int match_frame(const MatchJob *job, Py_ssize_t p, Py_ssize_t last, int64_t *cand_u,
+                       int64_t *cand_track, double *cand_iou, int64_t *order, int64_t *spare,
+                       int64_t *rows, int64_t *cols) {
+    int64_t t = job->pair_t[p], k = job->counts[t];
+    Py_ssize_t n = 0;
+    for (Py_ssize_t q = p; q < last; q++) {
+        int64_t tp = job->pair_tp[q], columns = job->counts[tp] + 1, base = job->hist_offsets[q];
+        memset(rows, 0, sizeof(int64_t) * (size_t)(k + 1));
+        memset(cols, 0, sizeof(int64_t) * (size_t)columns);
+        for (int64_t a = 0; a < k + 1; a++) {
+            for (int64_t b = 0; b < columns; b++) {
+                int32_t h = job->hist[base + a * columns + b];
+                rows[a] += h;
+                cols[b] += h;
+            }
+        }
+        for (int64_t a = 1; a < k + 1; a++) {
+            for (int64_t b = 1; b < columns; b++) {
+                int32_t inter = job->hist[base + a * columns + b];
+                if (inter == 0 || inter < job->min_pixels) {
+                    continue;
+                }
+                int64_t track = job->track_of[job->offsets[tp] + b];
+                if (track < 0) {
+                    continue;
+                }
+                if (track >= job->taken_size) {
+                    return BAD_INDEX;
+                }
+                int64_t union_ = rows[a] + cols[b] - inter;
+                if (union_ == 0) {
+                    return ZERO_DIVISION;
+                }
+                double iou = (double)inter / (double)union_;
+                if (iou > job->tau) {
+                    cand_u[n] = a;
+                    cand_track[n] = track;
+                    cand_iou[n] = iou;
+                    n++;
+                }
+            }
+        }
+    }
+    const int64_t *sorted = descending_order(cand_iou, n, order, spare);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        int64_t a = cand_u[sorted[i]], track = cand_track[sorted[i]];
+        if (job->track_of[job->offsets[t] + a] >= 0 || job->taken[track] == t) {
+            continue;
+        }
+        job->taken[track] = t;
+        job->track_of[job->offsets[t] + a] = track;
+    }
+    return OK;
+}
+
+static int match_pairs(const MatchJob *job) {
+    Py_ssize_t p = 0;
+    int status = OK;
+    while (status == OK && p < job->pairs) {
+        int64_t t = job->pair_t[p], k = job->counts[t];
+        Py_ssize_t last = p, capacity = 0, widest = 0;
+        while (last < job->pairs && job->pair_t[last] == t) {
+            int64_t columns = job->counts[job->pair_tp[last]] + 1;
+            capacity += (Py_ssize_t)(k * (columns - 1));
+            widest = columns > widest ? (Py_ssize_t)columns : widest;
+            last++;
+        }
+        size_t cells = (size_t)(capacity > 0 ? capacity : 1);
+        size_t lines = (size_t)(k + 1) + (size_t)widest;
+        int64_t *ints = (int64_t *)malloc(sizeof(int64_t) * (4 * cells + lines));
+        double *iou = (double *)malloc(sizeof(double) * cells);
+        if (ints == NULL || iou == NULL) {
+            free(ints);
+            free(iou);
+            return -1;
+        }
+        status = match_frame(job, p, last, ints, ints + cells, iou, ints + 2 * cells,
+                             ints + 3 * cells, ints + 4 * cells, ints + 4 * cells + k + 1);
+        free(ints);
+        free(iou);
+        p = last;
+    }
+    return status;
+}
+
+static PyObject *match(PyObject *self, PyObject *args) {
+    PyObject *o_hist, *o_offsets, *o_t, *o_tp, *o_counts, *o_slots, *o_track, *o_taken;
+    long long min_pixels, next_track;
+    MatchJob job;
+    Held held = {.count = 0, .function = "match"};
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOdLOOL:match", &o_hist, &o_offsets, &o_t, &o_tp,
+                          &o_counts, &o_slots, &job.tau, &min_pixels, &o_track, &o_taken,
+                          &next_track)) {
+        return NULL;
+    }
+    Py_buffer *hist = array_arg(&held, o_hist, "hist", 'i', 4, 1, 0);
+    Py_buffer *offsets = hist ? array_arg(&held, o_offsets, "hist_offsets", 'i', 8, 1, 0) : NULL;
+    Py_buffer *pair_t = offsets ? array_arg(&held, o_t, "pair_t", 'i', 8, 1, 0) : NULL;
+    Py_buffer *pair_tp = pair_t ? array_arg(&held, o_tp, "pair_tp", 'i', 8, 1, 0) : NULL;
+    Py_buffer *counts = pair_tp ? array_arg(&held, o_counts, "counts", 'i', 8, 1, 0) : NULL;
+    Py_buffer *slots = counts ? array_arg(&held, o_slots, "offsets", 'i', 8, 1, 0) : NULL;
+    Py_buffer *track_of = slots ? array_arg(&held, o_track, "track_of", 'i', 8, 1, 1) : NULL;
+    Py_buffer *taken = track_of ? array_arg(&held, o_taken, "taken", 'i', 8, 1, 1) : NULL;
+    if (taken == NULL) {
+        release_all(&held);
+        return NULL;
+    }
+    job.hist = (const int32_t *)hist->buf;
+    job.hist_offsets = (const int64_t *)offsets->buf;
+    job.pair_t = (const int64_t *)pair_t->buf;
+    job.pair_tp = (const int64_t *)pair_tp->buf;
+    job.counts = (const int64_t *)counts->buf;
+    job.offsets = (const int64_t *)slots->buf;
+    job.track_of = (int64_t *)track_of->buf;
+    job.taken = (int64_t *)taken->buf;
+    job.pairs = length(pair_t);
+    job.hist_size = length(hist);
+    job.slots = length(track_of);
+    job.taken_size = length(taken);
+    job.min_pixels = min_pixels;
+    Py_ssize_t frames = length(counts);
+    int ok = 1;
+    if (length(pair_tp) != job.pairs || length(offsets) < job.pairs) {
+        ok = fail(&held, "pair_tp / hist_offsets do not match pair_t");
+    } else if (length(slots) < frames) {
+        ok = fail(&held, "offsets must have an entry per frame");
+    }
+    for (Py_ssize_t p = 0; ok && p < job.pairs; p++) {
+        int64_t t = job.pair_t[p], tp = job.pair_tp[p];
+        if (t < 0 || t >= frames || tp < 0 || tp >= frames) {
+            ok = fail(&held, "a frame index of pair_t / pair_tp is out of range");
+        } else if (!slots_fit(job.offsets[t], job.counts[t], job.slots) ||
+                   !slots_fit(job.offsets[tp], job.counts[tp], job.slots)) {
+            ok = fail(&held, "a frame's slots are out of range of track_of");
+        } else if (!cells_fit(job.hist_offsets[p], job.counts[t] + 1, job.counts[tp] + 1,
+                              job.hist_size)) {
+            ok = fail(&held, "a pair's histogram does not fit in hist");
+        }
+    }
+    if (!ok) {
+        release_all(&held);
+        return NULL;
+    }
+    int status;
+    Py_BEGIN_ALLOW_THREADS
+    status = match_pairs(&job);
+    Py_END_ALLOW_THREADS
+    if (status < 0) {
+        release_all(&held);
+        return PyErr_NoMemory();
+    }
+    PyObject *none = finish(&held, status, "a track id is out of range of taken");
+    if (none == NULL) {
+        return NULL;
+    }
+    Py_DECREF(none);
+    return PyLong_FromLongLong(next_track);
+}
+
+static PyObject *new_tracks(PyObject *self, PyObject *args) {
+    PyObject *o_counts, *o_slots, *o_track;
+    long long first, last, next_track;
+    Held held = {.count = 0, .function = "new_tracks"};
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOLLOL:new_tracks", &o_counts, &o_slots, &first, &last,
+                          &o_track, &next_track)) {
+        return NULL;
+    }
+    Py_buffer *counts = array_arg(&held, o_counts, "counts", 'i', 8, 1, 0);
+    Py_buffer *slots = counts ? array_arg(&held, o_slots, "offsets", 'i', 8, 1, 0) : NULL;
+    Py_buffer *track_of = slots ? array_arg(&held, o_track, "track_of", 'i', 8, 1, 1) : NULL;
+    if (track_of == NULL) {
+        release_all(&held);
+        return NULL;
+    }
+    const int64_t *cnt = (const int64_t *)counts->buf, *off = (const int64_t *)slots->buf;
+    int64_t *track = (int64_t *)track_of->buf;
+    int ok = 1;
+    if (first < 0 || last < first || last > length(counts) || length(slots) < last) {
+        ok = fail(&held, "first..last is not a range of the frames");
+    }
+    for (long long t = first; ok && t < last; t++) {
+        if (!slots_fit(off[t], cnt[t], length(track_of))) {
+            ok = fail(&held, "a frame's slots are out of range of track_of");
+        }
+    }
+    if (!ok) {
+        release_all(&held);
+        return NULL;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    for (long long t = first; t < last; t++) {
+        for (int64_t a = 1; a < cnt[t] + 1; a++) {
+            if (track[off[t] + a] < 0) {
+                track[off[t] + a] = next_track;
+                next_track++;
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS
+    release_all(&held);
+    return PyLong_FromLongLong(next_track);
+}
+
+/* ------------------------------------------------------------------------------------------
+ * Mask bookkeeping (core/labels.py). */
+
+#define PRESENCE (1 << 16) /* labels._PRESENCE */
+
+typedef struct {
+    const void *labels;
+    int code;
+    Py_ssize_t height, width;
+    int64_t stride, band_x, band_y;
+    const int64_t *raw_offsets;
+    int64_t *area, *border, *first, *thin;
+} CountJob;
+
+static int count_frames(const CountJob *job, Py_ssize_t first_frame, Py_ssize_t last_frame,
+                        unsigned char *present) {
+    const Py_ssize_t height = job->height, width = job->width, stride = job->stride;
+    for (Py_ssize_t t = first_frame; t < last_frame; t++) {
+        int64_t base = job->raw_offsets[t];
+        int64_t on_grid = job->raw_offsets[t + 1] - job->raw_offsets[t];
+        Py_ssize_t frame = t * height * width;
+        for (Py_ssize_t y = 0; y < height; y += stride) {
+            int in_band_y = y < job->band_y || y >= height - job->band_y;
+            for (Py_ssize_t x = 0; x < width; x += stride) {
+                int64_t value = label_at(job->labels, job->code, frame + y * width + x);
+                if (value <= 0) {
+                    continue;
+                }
+                if (value >= on_grid) { /* numba would write past the frame's range */
+                    return BAD_LABEL;
+                }
+                if (job->area[base + value] == 0) {
+                    job->first[base + value] = y * width + x;
+                }
+                job->area[base + value] += 1;
+                if (in_band_y || x < job->band_x || x >= width - job->band_x) {
+                    job->border[base + value] += 1;
+                }
+            }
+        }
+        if (stride == 1) {
+            continue;
+        }
+        memset(present, 0, PRESENCE);
+        int64_t distinct = 0, beyond = 0;
+        for (Py_ssize_t i = 0; i < height * width; i++) {
+            int64_t value = label_at(job->labels, job->code, frame + i);
+            if (value <= 0 || (value < on_grid && job->area[base + value] > 0)) {
+                continue;
+            }
+            if (value >= PRESENCE) {
+                beyond = 1;
+            } else if (!present[value]) {
+                present[value] = 1;
+                distinct += 1;
+            }
+        }
+        job->thin[t] = distinct + beyond;
+    }
+    return OK;
+}
+
+static PyObject *count_masks(PyObject *self, PyObject *args) {
+    PyObject *o_labels, *o_raw, *o_area, *o_border, *o_first, *o_thin;
+    long long stride, band_x, band_y, first_frame, last_frame;
+    CountJob job;
+    Held held = {.count = 0, .function = "count_masks"};
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OLOLLLLOOOO:count_masks", &o_labels, &stride, &o_raw, &band_x,
+                          &band_y, &first_frame, &last_frame, &o_area, &o_border, &o_first,
+                          &o_thin)) {
+        return NULL;
+    }
+    Py_buffer *labels = array_arg(&held, o_labels, "labels", 'I', 0, 3, 0);
+    Py_buffer *raw = labels ? array_arg(&held, o_raw, "raw_offsets", 'i', 8, 1, 0) : NULL;
+    Py_buffer *area = raw ? array_arg(&held, o_area, "area", 'i', 8, 1, 1) : NULL;
+    Py_buffer *border = area ? array_arg(&held, o_border, "border", 'i', 8, 1, 1) : NULL;
+    Py_buffer *first = border ? array_arg(&held, o_first, "first", 'i', 8, 1, 1) : NULL;
+    Py_buffer *thin = first ? array_arg(&held, o_thin, "thin", 'i', 8, 1, 1) : NULL;
+    if (thin == NULL) {
+        release_all(&held);
+        return NULL;
+    }
+    job.raw_offsets = (const int64_t *)raw->buf;
+    Py_ssize_t frames = labels->shape[0];
+    Py_ssize_t cells = length(area);
+    int ok = 1;
+    if (stride < 1) {
+        ok = fail(&held, "stride must be at least 1");
+    } else if (first_frame < 0 || last_frame < first_frame || last_frame > frames ||
+               length(raw) < last_frame + 1 || length(thin) < last_frame) {
+        ok = fail(&held, "first_frame..last_frame is not a range of the frames");
+    } else if (length(border) < cells || length(first) < cells) {
+        ok = fail(&held, "border / first are shorter than area");
+    } else if (!frame_ranges_ok(job.raw_offsets, (Py_ssize_t)first_frame,
+                                (Py_ssize_t)last_frame, (int64_t)cells)) {
+        ok = fail(&held, "raw_offsets are not ranges of area");
+    }
+    if (!ok) {
+        release_all(&held);
+        return NULL;
+    }
+    job.labels = labels->buf;
+    job.code = label_code(labels);
+    job.height = labels->shape[1];
+    job.width = labels->shape[2];
+    job.stride = stride;
+    job.band_x = band_x;
+    job.band_y = band_y;
+    job.area = (int64_t *)area->buf;
+    job.border = (int64_t *)border->buf;
+    job.first = (int64_t *)first->buf;
+    job.thin = (int64_t *)thin->buf;
+    unsigned char *present = NULL;
+    if (stride > 1 && (present = (unsigned char *)malloc(PRESENCE)) == NULL) {
+        release_all(&held);
+        return PyErr_NoMemory();
+    }
+    int status;
+    Py_BEGIN_ALLOW_THREADS
+    status = count_frames(&job, (Py_ssize_t)first_frame, (Py_ssize_t)last_frame, present);
+    Py_END_ALLOW_THREADS
+    free(present);
+    return finish(&held, status, "a label on the grid is above its frame's raw_offsets range");
+}
+
+/* ------------------------------------------------------------------------------------------
+ * Merging (core/merging.py). */
+
+static int indptr_ok(const int64_t *indptr, Py_ssize_t rows, Py_ssize_t size) {
+    if (indptr[0] < 0) {
+        return 0;
+    }
+    for (Py_ssize_t u = 0; u < rows; u++) {
+        if (indptr[u + 1] < indptr[u] || indptr[u + 1] > size) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static int indices_below(const int64_t *indices, Py_ssize_t count, int64_t bound) {
+    for (Py_ssize_t i = 0; i < count; i++) {
+        if (indices[i] < 0 || indices[i] >= bound) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static PyObject *opportunities(PyObject *self, PyObject *args) {
+    PyObject *o_ci, *o_cx, *o_pi, *o_px, *o_si, *o_sx, *o_out;
+    long long num_superpoints;
+    Held held = {.count = 0, .function = "opportunities"};
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOLO:opportunities", &o_ci, &o_cx, &o_pi, &o_px, &o_si,
+                          &o_sx, &num_superpoints, &o_out)) {
+        return NULL;
+    }
+    Py_buffer *c_indptr = array_arg(&held, o_ci, "c_indptr", 'i', 8, 1, 0);
+    Py_buffer *c_indices = c_indptr ? array_arg(&held, o_cx, "c_indices", 'i', 8, 1, 0) : NULL;
+    Py_buffer *p_indptr = c_indices ? array_arg(&held, o_pi, "p_indptr", 'i', 8, 1, 0) : NULL;
+    Py_buffer *p_indices = p_indptr ? array_arg(&held, o_px, "p_indices", 'i', 8, 1, 0) : NULL;
+    Py_buffer *s_indptr = p_indices ? array_arg(&held, o_si, "s_indptr", 'i', 8, 1, 0) : NULL;
+    Py_buffer *s_indices = s_indptr ? array_arg(&held, o_sx, "s_indices", 'i', 8, 1, 0) : NULL;
+    Py_buffer *out = s_indices ? array_arg(&held, o_out, "out", 'i', 8, 1, 1) : NULL;
+    if (out == NULL) {
+        release_all(&held);
+        return NULL;
+    }
+    const int64_t *ci = (const int64_t *)c_indptr->buf, *cx = (const int64_t *)c_indices->buf;
+    const int64_t *pi = (const int64_t *)p_indptr->buf, *px = (const int64_t *)p_indices->buf;
+    const int64_t *si = (const int64_t *)s_indptr->buf, *sx = (const int64_t *)s_indices->buf;
+    int64_t *result = (int64_t *)out->buf;
+    Py_ssize_t rows = length(c_indptr) - 1, frames = length(s_indptr) - 1;
+    int ok = 1;
+    if (rows < 0 || frames < 0 || length(p_indptr) != rows + 1) {
+        ok = fail(&held, "c_indptr / p_indptr / s_indptr are not CSR row pointers of one shape");
+    } else if (num_superpoints < 0 || length(out) != length(c_indices)) {
+        ok = fail(&held, "out must have one entry per c_indices");
+    } else if (!indptr_ok(ci, rows, length(c_indices)) ||
+               !indptr_ok(pi, rows, length(p_indices)) ||
+               !indptr_ok(si, frames, length(s_indices))) {
+        ok = fail(&held, "a row pointer is out of range of its indices");
+    } else if (!indices_below(cx, length(c_indices), num_superpoints) ||
+               !indices_below(sx, length(s_indices), num_superpoints) ||
+               !indices_below(px, length(p_indices), frames)) {
+        ok = fail(&held, "an index is out of range (superpoints or frames)");
+    }
+    if (!ok) {
+        release_all(&held);
+        return NULL;
+    }
+    int64_t *scratch = (int64_t *)calloc((size_t)(num_superpoints > 0 ? num_superpoints : 1),
+                                         sizeof(int64_t));
+    if (scratch == NULL) {
+        release_all(&held);
+        return PyErr_NoMemory();
+    }
+    Py_BEGIN_ALLOW_THREADS
+    memset(result, 0, sizeof(int64_t) * (size_t)length(out));
+    for (Py_ssize_t u = 0; u < rows; u++) {
+        if (ci[u] == ci[u + 1]) {
+            continue;
+        }
+        for (int64_t j = pi[u]; j < pi[u + 1]; j++) {
+            for (int64_t k = si[px[j]]; k < si[px[j] + 1]; k++) {
+                scratch[sx[k]] += 1;
+            }
+        }
+        for (int64_t j = ci[u]; j < ci[u + 1]; j++) {
+            result[j] = scratch[cx[j]];
+        }
+        for (int64_t j = pi[u]; j < pi[u + 1]; j++) {
+            for (int64_t k = si[px[j]]; k < si[px[j] + 1]; k++) {
+                scratch[sx[k]] = 0;
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS
+    free(scratch);
+    return finish(&held, OK, NULL);
+}
+
+/* ------------------------------------------------------------------------------------------
+ * The triangle z-buffer (raster.py). */
+
+/* int(x) of a float as numba compiles it on x86-64 (cvttsd2si): truncation, and the
+ * "integer indefinite" INT64_MIN for NaN and values out of range. */
+static inline int64_t to_int(double x) {
+    if (x >= -9223372036854775808.0 && x < 9223372036854775808.0) {
+        return (int64_t)x;
+    }
+    return INT64_MIN;
+}
+
+/* numba's min(a, b, c) / max(a, b, c): the running value is replaced only when the next
+ * one compares strictly less / greater (so a NaN first stays, a NaN later is passed over). */
+static inline double min3(double a, double b, double c) {
+    double m = b < a ? b : a;
+    return c < m ? c : m;
+}
+
+static inline double max3(double a, double b, double c) {
+    double m = b > a ? b : a;
+    return c > m ? c : m;
+}
+
+typedef struct {
+    const double *points;
+    const int64_t *faces;
+    const unsigned char *draw;
+    Py_ssize_t count, num_faces, height, width;
+    double fx, fy, cx, cy, near, tolerance, min_area;
+    double *depth;
+    int64_t *face;
+    float *weights; /* NULL: none */
+} RasterJob;
+
+static int vertex_index(int64_t index, Py_ssize_t count, int64_t *out) {
+    if (index < 0) {
+        index += count; /* numba's negative-index wraparound */
+    }
+    if (index < 0 || index >= count) {
+        return 0;
+    }
+    *out = index;
+    return 1;
+}
+
+static int rasterize(const RasterJob *job, double *u, double *v) {
+    const double *p = job->points;
+    const Py_ssize_t width = job->width;
+    for (Py_ssize_t i = 0; i < job->count; i++) {
+        double z = p[3 * i + 2];
+        u[i] = NAN;
+        v[i] = NAN;
+        if (z >= job->near) {
+            if (z == 0.0) {
+                return ZERO_DIVISION;
+            }
+            u[i] = job->fx * p[3 * i] / z + job->cx;
+            v[i] = job->fy * p[3 * i + 1] / z + job->cy;
+        }
+    }
+    for (Py_ssize_t f = 0; f < job->num_faces; f++) {
+        if (!job->draw[f]) {
+            continue;
+        }
+        int64_t a, b, c;
+        if (!vertex_index(job->faces[3 * f], job->count, &a) ||
+            !vertex_index(job->faces[3 * f + 1], job->count, &b) ||
+            !vertex_index(job->faces[3 * f + 2], job->count, &c)) {
+            return BAD_INDEX;
+        }
+        double za = p[3 * a + 2], zb = p[3 * b + 2], zc = p[3 * c + 2];
+        if (!(za >= job->near && zb >= job->near && zc >= job->near)) {
+            continue;
+        }
+        double ua = u[a], va = v[a], ub = u[b], vb = v[b], uc = u[c], vc = v[c];
+        int64_t u0 = to_int(ceil(min3(ua, ub, uc)));
+        int64_t u1 = to_int(floor(max3(ua, ub, uc)));
+        int64_t v0 = to_int(ceil(min3(va, vb, vc)));
+        int64_t v1 = to_int(floor(max3(va, vb, vc)));
+        u0 = u0 > 0 ? u0 : 0;
+        u1 = u1 < width - 1 ? u1 : width - 1;
+        v0 = v0 > 0 ? v0 : 0;
+        v1 = v1 < job->height - 1 ? v1 : job->height - 1;
+        if (u0 > u1 || v0 > v1) {
+            continue;
+        }
+        double area = (ub - ua) * (vc - va) - (vb - va) * (uc - ua);
+        if (area == 0.0 || fabs(area) < job->min_area) {
+            continue;
+        }
+        double inverse = 1.0 / area;
+        for (int64_t y = v0; y < v1 + 1; y++) {
+            for (int64_t x = u0; x < u1 + 1; x++) {
+                double w0 = ((ub - x) * (vc - y) - (vb - y) * (uc - x)) * inverse;
+                double w1 = ((uc - x) * (va - y) - (vc - y) * (ua - x)) * inverse;
+                double w2 = 1.0 - w0 - w1;
+                if (w0 < -job->tolerance || w1 < -job->tolerance || w2 < -job->tolerance) {
+                    continue;
+                }
+                if (za == 0.0 || zb == 0.0 || zc == 0.0) {
+                    return ZERO_DIVISION;
+                }
+                double s = w0 / za + w1 / zb + w2 / zc;
+                if (s == 0.0) {
+                    return ZERO_DIVISION;
+                }
+                double z = 1.0 / s;
+                Py_ssize_t at = y * width + x;
+                if (z < job->depth[at]) {
+                    job->depth[at] = z;
+                    job->face[at] = f;
+                    if (job->weights != NULL) {
+                        job->weights[3 * at] = (float)(w0 / za * z);
+                        job->weights[3 * at + 1] = (float)(w1 / zb * z);
+                        job->weights[3 * at + 2] = (float)(w2 / zc * z);
+                    }
+                }
+            }
+        }
+    }
+    return OK;
+}
+
+static PyObject *rasterize_triangles(PyObject *self, PyObject *args) {
+    PyObject *o_points, *o_faces, *o_draw, *o_depth, *o_face, *o_weights;
+    RasterJob job;
+    Held held = {.count = 0, .function = "rasterize_triangles"};
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOdddddddOOO:rasterize_triangles", &o_points, &o_faces,
+                          &o_draw, &job.fx, &job.fy, &job.cx, &job.cy, &job.near,
+                          &job.tolerance, &job.min_area, &o_depth, &o_face, &o_weights)) {
+        return NULL;
+    }
+    Py_buffer *points = array_arg(&held, o_points, "points", 'f', 8, 2, 0);
+    Py_buffer *faces = points ? array_arg(&held, o_faces, "faces", 'i', 8, 2, 0) : NULL;
+    Py_buffer *draw = faces ? array_arg(&held, o_draw, "draw", '?', 1, 1, 0) : NULL;
+    Py_buffer *depth = draw ? array_arg(&held, o_depth, "depth", 'f', 8, 2, 1) : NULL;
+    Py_buffer *face = depth ? array_arg(&held, o_face, "face", 'i', 8, 2, 1) : NULL;
+    Py_buffer *weights = face ? array_arg(&held, o_weights, "weights", 'f', 4, 3, 1) : NULL;
+    if (weights == NULL) {
+        release_all(&held);
+        return NULL;
+    }
+    job.count = points->shape[0];
+    job.num_faces = faces->shape[0];
+    job.height = depth->shape[0];
+    job.width = depth->shape[1];
+    int with_weights = weights->shape[0] > 0;
+    int ok = 1;
+    if (points->shape[1] != 3 || faces->shape[1] != 3) {
+        ok = fail(&held, "points must be Nx3 and faces Mx3");
+    } else if (length(draw) != job.num_faces) {
+        ok = fail(&held, "draw must have one entry per face");
+    } else if (face->shape[0] != job.height || face->shape[1] != job.width) {
+        ok = fail(&held, "face and depth differ in shape");
+    } else if (with_weights && (weights->shape[0] != job.height ||
+                                weights->shape[1] != job.width || weights->shape[2] != 3)) {
+        ok = fail(&held, "weights must be HxWx3 (or 0x0x3 for none)");
+    }
+    if (!ok) {
+        release_all(&held);
+        return NULL;
+    }
+    job.points = (const double *)points->buf;
+    job.faces = (const int64_t *)faces->buf;
+    job.draw = (const unsigned char *)draw->buf;
+    job.depth = (double *)depth->buf;
+    job.face = (int64_t *)face->buf;
+    job.weights = with_weights ? (float *)weights->buf : NULL;
+    double *uv = (double *)malloc(sizeof(double) * 2 * (size_t)(job.count > 0 ? job.count : 1));
+    if (uv == NULL) {
+        release_all(&held);
+        return PyErr_NoMemory();
+    }
+    int status;
+    Py_BEGIN_ALLOW_THREADS
+    status = rasterize(&job, uv, uv + (job.count > 0 ? job.count : 1));
+    Py_END_ALLOW_THREADS
+    free(uv);
+    return finish(&held, status, "a face index is out of range of the points");
+}
+
+/* ------------------------------------------------------------------------------------------ */
+
+static PyMethodDef methods[] = {
+    {"histograms", histograms, METH_VARARGS,
+     "histograms(depths, labels, lut, raw_offsets, counts, transforms, pair_t, pair_tp, "
+     "hist_offsets, stride, tolerance, fx, fy, cx, cy, first, last, hist): "
+     "cdis_toolkit.core.tracking._histograms."},
+    {"match", match, METH_VARARGS,
+     "match(hist, hist_offsets, pair_t, pair_tp, counts, offsets, tau, min_pixels, track_of, "
+     "taken, next_track) -> next_track: cdis_toolkit.core.tracking._match."},
+    {"new_tracks", new_tracks, METH_VARARGS,
+     "new_tracks(counts, offsets, first, last, track_of, next_track) -> next_track: "
+     "cdis_toolkit.core.tracking._new_tracks."},
+    {"count_masks", count_masks, METH_VARARGS,
+     "count_masks(labels, stride, raw_offsets, band_x, band_y, first_frame, last_frame, area, "
+     "border, first, thin): cdis_toolkit.core.labels._count_masks."},
+    {"opportunities", opportunities, METH_VARARGS,
+     "opportunities(c_indptr, c_indices, p_indptr, p_indices, s_indptr, s_indices, "
+     "num_superpoints, out): cdis_toolkit.core.merging._opportunities into out."},
+    {"rasterize_triangles", rasterize_triangles, METH_VARARGS,
+     "rasterize_triangles(points, faces, draw, fx, fy, cx, cy, near, tolerance, min_area, "
+     "depth, face, weights): cdis_toolkit.raster.rasterize_triangles."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_kernels",
+    "The loops of the CDIS core and of the rasteriser, compiled ahead of time.", -1, methods,
+    NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__kernels(void) {
+    const char *off = getenv("CDIS_NO_EXTENSION");
+    if (off != NULL && off[0] != '\0' && strcmp(off, "0") != 0) {
+        PyErr_SetString(PyExc_ImportError,
+                        "cdis_toolkit._kernels disabled by CDIS_NO_EXTENSION");
+        return NULL;
+    }
+    return PyModule_Create(&module);
+}

@@ -1,0 +1,420 @@
+"""The C twins of cdis_toolkit._kernels give exactly the numba kernels' outputs.
+
+Every twin runs on random inputs (several sizes, ties, zero and NaN depths, labels beyond
+the lookup tables, empty inputs) next to its numba kernel, and the outputs must be equal
+byte for byte; bad arrays must raise a clear error, never crash; the whole core must give
+the same result with the extension and without it. Skipped where the extension was not
+built (no C compiler at install time, or ``CDIS_NO_EXTENSION=1``).
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from cdis_toolkit import raster
+from cdis_toolkit.core import CdisParams, merging, segment_scene, tracking
+from cdis_toolkit.core import labels as labels_module
+from cdis_toolkit.core.labels import _grid_max, index_labels
+from cdis_toolkit.core.tracking import frame_pairs
+from tests.core_fixtures import K, rendered_scene
+
+try:  # ImportError, not only ModuleNotFoundError: CDIS_NO_EXTENSION=1 refuses the import
+    kernels = importlib.import_module("cdis_toolkit._kernels")
+except ImportError as error:
+    pytest.skip(f"the C extension is not available: {error}", allow_module_level=True)
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> None:
+    assert a.dtype == b.dtype and a.shape == b.shape
+    assert a.tobytes() == b.tobytes()
+
+
+# --------------------------------------------------------------------------------------------
+# Tracking
+
+
+def _poses(rng: np.random.Generator, frames: int) -> np.ndarray:
+    """Camera-to-world poses a little apart (small rotations, centimetres of translation)."""
+    poses = np.repeat(np.eye(4)[None], frames, axis=0)
+    for pose in poses:
+        a, b, c = rng.normal(0.0, 0.03, 3)
+        rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+        ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+        rz = np.array([[np.cos(c), -np.sin(c), 0], [np.sin(c), np.cos(c), 0], [0, 0, 1]])
+        pose[:3, :3] = rx @ ry @ rz
+        pose[:3, 3] = rng.normal(0.0, 0.05, 3)
+    return poses
+
+
+def _frames(rng: np.random.Generator, frames: int, height: int, width: int,
+            dtype: type) -> tuple[np.ndarray, np.ndarray]:
+    """Depths near 2 m with holes (0) and NaN; blocky labels with negatives and large ids."""
+    depths = (2.0 + rng.normal(0.0, 0.02, (frames, height, width))).astype(np.float32)
+    depths[rng.random(depths.shape) < 0.1] = 0.0
+    depths[rng.random(depths.shape) < 0.05] = np.nan
+    blocks = rng.integers(0, 6, (frames, height // 3 + 1, width // 4 + 1))
+    labels = np.repeat(np.repeat(blocks, 3, axis=1), 4, axis=2)[:, :height, :width]
+    labels = labels.astype(np.int64)
+    labels[rng.random(labels.shape) < 0.03] = -1 if np.dtype(dtype).kind == "i" else 0
+    labels[rng.random(labels.shape) < 0.02] = 40  # mostly off the grid: beyond the lut
+    return depths, np.ascontiguousarray(labels.astype(dtype))
+
+
+@pytest.mark.parametrize(("frames", "height", "width", "stride", "dtype", "tolerance"), [
+    (3, 12, 17, 1, np.int32, 0.05),
+    (5, 30, 40, 2, np.uint16, 0.05),
+    (4, 21, 33, 3, np.int32, 10.0),
+    (2, 0, 5, 1, np.int32, 0.05),
+])
+def test_histograms_equal_numba(frames: int, height: int, width: int, stride: int,
+                                dtype: type, tolerance: float) -> None:
+    rng = np.random.default_rng(frames * 100 + width)
+    depths, labels = _frames(rng, frames, height, width, dtype)
+    params = CdisParams(pixel_stride=stride, min_mask_pixels=1, min_match_pixels=1)
+    frame_labels = index_labels(labels, params)
+    pair_t, pair_tp = np.repeat(np.arange(frames), frames), np.tile(np.arange(frames), frames)
+    counts = frame_labels.counts
+    sizes = (counts[pair_t] + 1) * (counts[pair_tp] + 1)
+    offsets = np.zeros(len(pair_t) + 1, dtype=np.int64)
+    np.cumsum(sizes, out=offsets[1:])
+    poses = _poses(rng, frames)
+    transforms = np.ascontiguousarray(np.linalg.inv(poses)[pair_tp] @ poses[pair_t])
+    results = []
+    for kernel in (tracking._histograms, kernels.histograms):
+        hist = np.zeros(offsets[-1], dtype=np.int32)
+        # two calls on two ranges, as for_chunks makes them
+        for first, last in ((0, len(pair_t) // 2), (len(pair_t) // 2, len(pair_t))):
+            kernel(depths, labels, frame_labels.lut, frame_labels.raw_offsets, counts,
+                   transforms, pair_t, pair_tp, offsets, stride, tolerance, 30.0, 31.0,
+                   width / 2 - 0.5, height / 2 - 0.5, first, last, hist)
+        results.append(hist)
+    _same(*results)
+    if height:
+        assert results[1].sum() > 0
+
+
+def _match_inputs(rng: np.random.Generator, frames: int, most: int, queue: int
+                  ) -> tuple[np.ndarray, ...]:
+    """Random small-count histograms (many equal IoUs) for the frame pairs of a queue."""
+    counts = rng.integers(0, most + 1, frames).astype(np.int64)
+    offsets = np.zeros(frames + 1, dtype=np.int64)
+    np.cumsum(counts + 1, out=offsets[1:])
+    pair_t, pair_tp = frame_pairs(counts, queue)
+    sizes = (counts[pair_t] + 1) * (counts[pair_tp] + 1)
+    hist_offsets = np.zeros(len(pair_t) + 1, dtype=np.int64)
+    np.cumsum(sizes, out=hist_offsets[1:])
+    hist = rng.integers(0, 4, int(hist_offsets[-1])).astype(np.int32)
+    return counts, offsets, pair_t, pair_tp, hist, hist_offsets
+
+
+def _track(match, new_tracks, counts, offsets, pair_t, pair_tp, hist, hist_offsets, tau,
+           min_pixels):
+    """The frame-by-frame loop of tracking._tracks_by_warping over one chunk."""
+    track_of = np.full(int(offsets[-1]), -1, dtype=np.int64)
+    taken = np.full(int(offsets[-1]), -1, dtype=np.int64)
+    next_track = 0
+    for t in range(len(counts)):
+        start, stop = np.searchsorted(pair_t, [t, t + 1])
+        next_track = match(hist, hist_offsets[start:stop + 1], pair_t[start:stop],
+                           pair_tp[start:stop], counts, offsets, tau, min_pixels, track_of,
+                           taken, next_track)
+        next_track = new_tracks(counts, offsets, t, t + 1, track_of, next_track)
+    return track_of, taken, next_track
+
+
+@pytest.mark.parametrize(("frames", "most", "queue", "tau", "min_pixels"), [
+    (8, 4, 3, 0.2, 1),
+    (20, 7, 5, 0.0, 2),
+    (12, 2, 12, 0.5, 1),
+    (1, 3, 3, 0.2, 1),
+    (0, 3, 3, 0.2, 1),
+])
+def test_match_and_new_tracks_equal_numba(frames: int, most: int, queue: int, tau: float,
+                                          min_pixels: int) -> None:
+    rng = np.random.default_rng(frames * 10 + most)
+    inputs = _match_inputs(rng, frames, most, queue)
+    numba_result = _track(tracking._match, tracking._new_tracks, *inputs, tau, min_pixels)
+    c_result = _track(kernels.match, kernels.new_tracks, *inputs, tau, min_pixels)
+    for a, b in zip(numba_result[:2], c_result[:2], strict=True):
+        _same(a, b)
+    assert numba_result[2] == c_result[2]
+
+
+def test_match_breaks_iou_ties_in_candidate_order() -> None:
+    # two masks of t with the same IoU against one track: the first candidate (lower mask)
+    # wins, in both kernels
+    counts = np.array([1, 2], dtype=np.int64)
+    offsets = np.array([0, 2, 5], dtype=np.int64)
+    hist = np.array([0, 0, 0, 5, 0, 5], dtype=np.int32)  # rows: none, mask 1, mask 2
+    args = (hist, np.array([0, 6], dtype=np.int64), np.array([1], dtype=np.int64),
+            np.array([0], dtype=np.int64), counts, offsets, 0.2, 1)
+    results = []
+    for kernel in (tracking._match, kernels.match):
+        track_of = np.array([-1, 7, -1, -1, -1], dtype=np.int64)
+        taken = np.full(8, -1, dtype=np.int64)
+        assert kernel(*args, track_of, taken, 8) == 8
+        results.append(track_of)
+    _same(*results)
+    assert results[1].tolist() == [-1, 7, -1, 7, -1]
+
+
+def test_descending_order_is_the_stable_argsort() -> None:
+    rng = np.random.default_rng(5)
+    values = rng.integers(0, 5, 37).astype(np.float64)
+    order = tracking._descending_order(values, len(values))
+    assert order.tolist() == np.argsort(-values, kind="stable").tolist()
+
+
+# --------------------------------------------------------------------------------------------
+# Labels
+
+
+@pytest.mark.parametrize(("frames", "height", "width", "stride", "dtype", "large"), [
+    (3, 10, 13, 1, np.int32, False),
+    (4, 31, 40, 2, np.uint16, False),
+    (2, 25, 19, 3, np.int32, True),
+    (3, 0, 4, 2, np.int32, False),
+    (0, 5, 5, 1, np.int32, False),
+])
+def test_count_masks_equal_numba(frames: int, height: int, width: int, stride: int,
+                                 dtype: type, large: bool) -> None:
+    rng = np.random.default_rng(frames + height)
+    labels = rng.integers(-2 if np.dtype(dtype).kind == "i" else 0, 9, (frames, height, width))
+    if large:  # ids at and beyond the presence table between the grid pixels
+        labels[rng.random(labels.shape) < 0.05] = 70000
+        labels[rng.random(labels.shape) < 0.05] = 65535
+    labels = np.ascontiguousarray(labels.astype(dtype))
+    largest = _grid_max(labels, stride)
+    raw_offsets = np.zeros(frames + 1, dtype=np.int64)
+    np.cumsum(largest + 1, out=raw_offsets[1:])
+    results = []
+    for kernel in (labels_module._count_masks, kernels.count_masks):
+        outputs = [np.zeros(int(raw_offsets[-1]), dtype=np.int64) for _ in range(3)]
+        thin = np.zeros(frames, dtype=np.int64)
+        for first, last in ((0, frames // 2), (frames // 2, frames)):
+            kernel(labels, stride, raw_offsets, 2, 3, first, last, *outputs, thin)
+        results.append([*outputs, thin])
+    for a, b in zip(*results, strict=True):
+        _same(a, b)
+
+
+# --------------------------------------------------------------------------------------------
+# Merging
+
+
+@pytest.mark.parametrize(("tracks", "frames", "superpoints", "density"), [
+    (30, 12, 50, 0.2), (5, 3, 7, 0.6), (1, 1, 1, 1.0), (0, 4, 6, 0.3), (6, 0, 6, 0.3),
+])
+def test_opportunities_equal_numba(tracks: int, frames: int, superpoints: int,
+                                   density: float) -> None:
+    rng = np.random.default_rng(tracks + frames)
+    counts = sp.random(tracks, superpoints, density=density, format="csr", random_state=rng)
+    presence = sp.random(tracks, frames, density=density, format="csr", random_state=rng)
+    seen = rng.random((frames, superpoints)) < density
+    seen_frame, seen_superpoint = np.nonzero(seen)
+    indptr = np.searchsorted(seen_frame, np.arange(frames + 1)).astype(np.int64)
+    args = (counts.indptr.astype(np.int64), counts.indices.astype(np.int64),
+            presence.indptr.astype(np.int64), presence.indices.astype(np.int64), indptr,
+            seen_superpoint.astype(np.int64), superpoints)
+    out = np.full(counts.nnz, -5, dtype=np.int64)
+    kernels.opportunities(*args, out)
+    _same(merging._opportunities(*args), out)
+
+
+# --------------------------------------------------------------------------------------------
+# Raster
+
+
+def _mesh(rng: np.random.Generator, vertices: int, faces: int) -> tuple[np.ndarray, ...]:
+    points = np.column_stack([rng.uniform(-1.5, 1.5, vertices), rng.uniform(-1.2, 1.2, vertices),
+                              rng.uniform(-0.2, 3.0, vertices)])
+    points[:, 2][rng.random(vertices) < 0.05] = np.nan
+    points[:, 0][rng.random(vertices) < 0.03] = np.nan  # a NaN image coordinate
+    tris = rng.integers(0, max(vertices, 1), (faces, 3)).astype(np.int64)
+    if faces > 4:
+        tris[faces // 2] = tris[0]  # the same face twice: equal depths, the lower index wins
+    return points, tris, rng.random(faces) < 0.9
+
+
+@pytest.mark.parametrize(("vertices", "faces", "size", "tolerance", "min_area", "weights"), [
+    (40, 60, (24, 32), 0.0, 0.0, True),
+    (200, 400, (48, 64), 1e-3, 2.0, False),
+    (30, 50, (7, 9), 0.1, 0.0, True),
+    (10, 0, (5, 5), 0.0, 0.0, True),
+    (0, 0, (0, 0), 0.0, 0.0, False),
+])
+def test_rasterize_triangles_equal_numba(vertices: int, faces: int, size: tuple[int, int],
+                                         tolerance: float, min_area: float,
+                                         weights: bool) -> None:
+    rng = np.random.default_rng(vertices + faces)
+    points, tris, draw = _mesh(rng, vertices, faces)
+    height, width = size
+    results = []
+    for kernel in (raster._rasterize_triangles, kernels.rasterize_triangles):
+        depth = np.full(size, np.inf)
+        face = np.full(size, -1, dtype=np.int64)
+        weight = np.zeros((height, width, 3) if weights else (0, 0, 3), dtype=np.float32)
+        kernel(points, tris, draw, 20.0, 21.0, width / 2, height / 2, 0.05, tolerance,
+               min_area, depth, face, weight)
+        results.append((depth, face, weight))
+    for a, b in zip(*results, strict=True):
+        _same(a, b)
+    if faces:
+        assert (results[1][1] >= 0).any()
+
+
+def test_rasterize_negative_index_wraps_like_numba_and_bad_index_raises() -> None:
+    points = np.array([[0, 0, 1], [4, 0, 1], [0, 4, 1]], dtype=np.float64)
+    results = []
+    for kernel in (raster._rasterize_triangles, kernels.rasterize_triangles):
+        depth, face = np.full((6, 6), np.inf), np.full((6, 6), -1, dtype=np.int64)
+        kernel(points, np.array([[0, 1, -1]]), np.ones(1, bool), 1.0, 1.0, 0.0, 0.0, 0.01,
+               0.0, 0.0, depth, face, np.zeros((0, 0, 3), np.float32))
+        results.append(face)
+    _same(*results)
+    with pytest.raises(ValueError, match="face index"):
+        kernels.rasterize_triangles(points, np.array([[0, 1, 3]]), np.ones(1, bool), 1.0, 1.0,
+                                    0.0, 0.0, 0.01, 0.0, 0.0, depth, face,
+                                    np.zeros((0, 0, 3), np.float32))
+
+
+def test_division_by_zero_raises_like_numba() -> None:
+    points = np.array([[0, 0, 0], [4, 0, 1], [0, 4, 1]], dtype=np.float64)  # z = 0, near 0
+    for kernel in (raster._rasterize_triangles, kernels.rasterize_triangles):
+        with pytest.raises(ZeroDivisionError):
+            kernel(points, np.array([[0, 1, 2]]), np.ones(1, bool), 1.0, 1.0, 0.0, 0.0, 0.0,
+                   0.0, 0.0, np.full((6, 6), np.inf), np.full((6, 6), -1, dtype=np.int64),
+                   np.zeros((0, 0, 3), np.float32))
+
+
+def test_the_public_rasterizer_falls_back_to_numba_for_other_dtypes() -> None:
+    points = np.array([[0, 0, 1], [4, 0, 1], [0, 4, 1]], dtype=np.float64)
+    face32 = np.full((6, 6), -1, dtype=np.int32)  # the C twin takes int64 only
+    raster.rasterize_triangles(points, np.array([[0, 1, 2]]), np.ones(1, bool), 1.0, 1.0,
+                               0.0, 0.0, 0.01, 0.0, 0.0, np.full((6, 6), np.inf), face32,
+                               np.zeros((0, 0, 3), np.float32))
+    assert (face32 == 0).sum() == 15
+
+
+# --------------------------------------------------------------------------------------------
+# Bad arrays: a clear error, never a crash
+
+
+def test_wrong_dtype_layout_shape_and_indices_raise() -> None:
+    labels = np.zeros((2, 4, 4), dtype=np.int32)
+    labels[0, 0, 0] = 5
+    raw_offsets = np.array([0, 2, 3], dtype=np.int64)  # frame 0 claims ids 0..1 only
+    out = [np.zeros(3, dtype=np.int64) for _ in range(3)]
+    thin = np.zeros(2, dtype=np.int64)
+    with pytest.raises(ValueError, match="raw_offsets"):
+        kernels.count_masks(labels, 1, raw_offsets, 0, 0, 0, 2, *out, thin)
+    with pytest.raises(TypeError, match="labels must be a integer array"):
+        kernels.count_masks(labels.astype(np.float32), 1, raw_offsets, 0, 0, 0, 2, *out, thin)
+    with pytest.raises(ValueError, match="C-contiguous"):
+        kernels.count_masks(labels[:, :, ::2], 1, raw_offsets, 0, 0, 0, 2, *out, thin)
+    with pytest.raises(TypeError, match="area must be a int64 array"):
+        kernels.count_masks(labels, 1, raw_offsets, 0, 0, 0, 2, out[0].astype(np.int32),
+                            out[1], out[2], thin)
+    with pytest.raises(TypeError, match="numpy array"):
+        kernels.count_masks([[[0]]], 1, raw_offsets, 0, 0, 0, 2, *out, thin)
+    with pytest.raises(ValueError, match="writable"):
+        frozen = out[0].copy()
+        frozen.flags.writeable = False
+        kernels.count_masks(labels, 1, raw_offsets, 0, 0, 0, 2, frozen, out[1], out[2], thin)
+    with pytest.raises(ValueError, match="range of the frames"):
+        kernels.count_masks(labels, 1, raw_offsets, 0, 0, 0, 3, *out, thin)
+
+    counts = np.array([1, 1], dtype=np.int64)
+    offsets = np.array([0, 2, 4], dtype=np.int64)
+    track_of = np.full(4, -1, dtype=np.int64)
+    hist = np.ones(4, dtype=np.int32)
+    with pytest.raises(ValueError, match="out of range"):
+        kernels.match(hist, np.array([0, 4]), np.array([1]), np.array([2]), counts, offsets,
+                      0.2, 1, track_of, np.full(4, -1), 0)
+    with pytest.raises(ValueError, match="does not fit"):
+        kernels.match(hist, np.array([1, 5]), np.array([1]), np.array([0]), counts, offsets,
+                      0.2, 1, track_of, np.full(4, -1), 0)
+    with pytest.raises(ValueError, match="track id"):
+        kernels.match(hist, np.array([0, 4]), np.array([1]), np.array([0]), counts, offsets,
+                      0.2, 1, np.array([-1, 9, -1, -1]), np.full(4, -1), 0)
+
+    depths = np.ones((2, 4, 4), dtype=np.float32)
+    args = [depths, labels, np.zeros(3, dtype=np.int32), raw_offsets, counts,
+            np.repeat(np.eye(4)[None], 1, axis=0), np.array([1]), np.array([0]),
+            np.array([0, 4]), 1, 0.1, 4.0, 4.0, 2.0, 2.0, 0, 1, hist.copy()]
+    kernels.histograms(*args)  # valid
+    bad_lut = list(args)
+    bad_lut[2] = np.array([0, 7, 0], dtype=np.int32)  # compact id 7 in a frame of 1 mask
+    bad_lut[1] = np.ones((2, 4, 4), dtype=np.int32)
+    with pytest.raises(ValueError, match="lut entry"):
+        kernels.histograms(*bad_lut)
+    wrong_depth = list(args)
+    wrong_depth[0] = depths.astype(np.float64)
+    with pytest.raises(TypeError, match="depths must be a float32 array"):
+        kernels.histograms(*wrong_depth)
+    wrong_pairs = list(args)
+    wrong_pairs[16] = 2
+    with pytest.raises(ValueError, match="first..last"):
+        kernels.histograms(*wrong_pairs)
+
+    with pytest.raises(ValueError, match="out of range"):
+        kernels.opportunities(np.array([0, 1]), np.array([3]), np.array([0, 0]),
+                              np.zeros(0, np.int64), np.array([0]), np.zeros(0, np.int64), 2,
+                              np.zeros(1, np.int64))
+
+
+# --------------------------------------------------------------------------------------------
+# The whole core, with and without the extension
+
+
+class _Spy:
+    """The extension, noting which of its functions are taken."""
+
+    def __init__(self) -> None:
+        self.used: set[str] = set()
+
+    def __getattr__(self, name: str):
+        self.used.add(name)
+        return getattr(kernels, name)
+
+
+def test_segment_scene_is_identical_without_the_extension(monkeypatch) -> None:
+    scene = rendered_scene(frames=6)
+    params = CdisParams(pixel_stride=2, min_mask_pixels=10, min_match_pixels=4,
+                        min_instance_vertices=10)
+
+    def run():
+        return segment_scene(scene["depths"], scene["poses"], K, scene["labels"],
+                             scene["vertices"], scene["superpoints"], params)
+
+    spy = _Spy()
+    for module in (tracking, labels_module, merging):
+        monkeypatch.setattr(module, "_compiled", spy)
+    with_c = run()
+    assert spy.used == {"histograms", "match", "new_tracks", "count_masks", "opportunities"}
+    for module in (tracking, labels_module, merging):
+        monkeypatch.setattr(module, "_compiled", None)
+    without = run()
+    _same(with_c.instance_ids, without.instance_ids)
+    _same(with_c.scores, without.scores)
+    _same(with_c.superpoint_instances, without.superpoint_instances)
+    assert with_c.counts == without.counts
+    assert with_c.counts["tracks"] > 0 and (with_c.instance_ids >= 0).any()
+
+
+def test_cdis_no_extension_disables_the_extension() -> None:
+    code = ("from cdis_toolkit.core import tracking\n"
+            "assert tracking._compiled is None\n"
+            "import cdis_toolkit._kernels\n")
+    env = dict(os.environ, CDIS_NO_EXTENSION="1")
+    run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=False)
+    assert run.returncode != 0
+    assert "disabled by CDIS_NO_EXTENSION" in run.stderr
