@@ -13,9 +13,11 @@ on a 0.2 m grid to a ScanNet-like count (written as ``segs-bench.json`` and read
         --superpoint-option path=SCENE/segs-bench.json --out OUT --no-preview
 
 once to fill the numba cache, then ``--repeats`` times; reported are the median wall time,
-the per-stage timings of ``run.json`` and the peak resident memory of the child. For
-reference, the same run also times decoding every PNG the command must read (depth and
-masks) serially on one core, the floor that threads divide.
+the per-stage timings of ``run.json`` (the stages overlap: the frames decode while the
+scene and superpoints are read), the CPU time and the peak resident memory of the children,
+and the load average before and after (the machine is often shared). For reference, the
+same run also times decoding every PNG the command must read (depth and masks) serially on
+one core, the floor that threads divide.
 
 Budget (issue 14): <= 4 s wall on 2 cores.
 """
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import statistics
 import subprocess
@@ -81,24 +84,33 @@ def main() -> None:
 
     scene_dir = prepare(args.scene, args.seed, 1)
     segs = _bench_superpoints(scene_dir)
+    load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         first, _ = _run(scene_dir, segs, out)
+        warm = resource.getrusage(resource.RUSAGE_CHILDREN)
         runs = [_run(scene_dir, segs, out) for _ in range(args.repeats)]
     walls = [wall for wall, _ in runs]
     record = sorted(runs, key=lambda run: run[0])[len(runs) // 2][1]
-    peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    peak_mb = children.ru_maxrss / 1024
+    cpu = ((children.ru_utime - warm.ru_utime) + (children.ru_stime - warm.ru_stime)) \
+        / max(len(runs), 1)
     floor = _decode_floor(scene_dir)
     counts = record["counts"]
     print(f"scene {record['scene']}: {counts['frames']} frames, {counts['vertices']} vertices, "
           f"{counts['superpoints']} superpoints, {counts['masks']} masks")
     print(f"cdis segment: first {first:.2f} s, median {statistics.median(walls):.2f} s "
-          f"(min {min(walls):.2f}) over {len(walls)} runs, peak RSS {peak_mb:.0f} MB")
+          f"(min {min(walls):.2f}) over {len(walls)} runs, peak RSS {peak_mb:.0f} MB, "
+          f"CPU {cpu:.2f} s per run")
     stages = {k: v for k, v in record["timings"].items() if k != "core"}
     print("  stages: " + ", ".join(f"{k} {v:.2f} s" for k, v in stages.items()))
     print(f"  core: {record['timings']['core']['total']:.2f} s")
     print(f"reference: decoding the {counts['frames']} depth and mask PNGs serially "
           f"takes {floor:.2f} s")
+    load_after = os.getloadavg()
+    print(f"load average (1 min) before {load_before[0]:.2f}, after {load_after[0]:.2f}; "
+          f"{os.cpu_count()} CPUs")
 
 
 if __name__ == "__main__":

@@ -40,11 +40,13 @@ __all__ = [
     "SCORES_FILE",
     "check_label_map",
     "flatten_masks",
+    "frame_label_map",
     "load_or_compute_masks",
     "read_label_map",
     "read_scores",
     "write_label_map",
     "write_scores",
+    "writes_nothing",
 ]
 
 
@@ -224,6 +226,26 @@ def _read_cached(png: Path, shape: tuple[int, int]) -> np.ndarray:
     return labels
 
 
+def frame_label_map(scene: Scene, frame: Frame, provider: MaskProvider,
+                    cache_dir: Path | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """The int32 label map of one frame at the colour resolution, with the provider's float32
+    scores, or None as scores when it was read from ``<cache_dir>/<frame id>.png``."""
+    png = cache_dir / f"{frame.id}.png" if cache_dir is not None else None
+    if png is not None and png.is_file():
+        shape = (scene.color_intrinsics.height, scene.color_intrinsics.width)
+        return _read_cached(png, shape), None
+    return _predict(scene, frame, provider)
+
+
+def writes_nothing(scene: Scene, provider: MaskProvider, cache_dir: Path | None) -> bool:
+    """Whether :func:`frame_label_map` may run for all frames at once, on any thread and in
+    any order, leaving nothing to write: every frame is in the cache already, or there is no
+    cache and the provider is ``thread_safe``."""
+    if cache_dir is None:
+        return bool(getattr(provider, "thread_safe", False))
+    return all((cache_dir / f"{frame.id}.png").is_file() for frame in scene.frames)
+
+
 def load_or_compute_masks(scene: Scene, provider: MaskProvider, cache_dir: Path | None,
                           progress: Progress | None = None) -> list[np.ndarray]:
     """One int32 label map per frame of ``scene.frames``, at the colour resolution.
@@ -235,16 +257,12 @@ def load_or_compute_masks(scene: Scene, provider: MaskProvider, cache_dir: Path 
     done. Frames are read on several threads where that is safe; the result is the same.
     """
     cache_dir = Path(cache_dir) if cache_dir is not None else None
-    shape = (scene.color_intrinsics.height, scene.color_intrinsics.width)
     scores_path = cache_dir / SCORES_FILE if cache_dir is not None else None
     scores = read_scores(scores_path) if scores_path is not None else {}
     order = [frame.id for frame in scene.frames]
 
     def one(frame: Frame) -> tuple[np.ndarray, np.ndarray | None]:
-        png = cache_dir / f"{frame.id}.png" if cache_dir is not None else None
-        if png is not None and png.is_file():
-            return _read_cached(png, shape), None
-        return _predict(scene, frame, provider)
+        return frame_label_map(scene, frame, provider, cache_dir)
 
     label_maps: list[np.ndarray] = []
     workers = _workers(provider)

@@ -109,19 +109,20 @@ class Frame:
     """One posed RGB-D frame. ``pose`` is float64 4x4 camera-to-world.
 
     ``color()`` returns uint8 HxWx3 RGB, ``depth()`` float32 HxW metres (0 = invalid); both
-    read their files on each call, so holding many frames costs no memory.
+    read their files on each call, so holding many frames costs no memory. ``depth(out)``
+    writes the metres into ``out`` (float32 HxW, e.g. a frame of a T x H x W array) instead.
     """
 
     id: str
     pose: np.ndarray
     load_color: Callable[[], np.ndarray] = field(repr=False)
-    load_depth: Callable[[], np.ndarray] = field(repr=False)
+    load_depth: Callable[[np.ndarray | None], np.ndarray] = field(repr=False)
 
     def color(self) -> np.ndarray:
         return self.load_color()
 
-    def depth(self) -> np.ndarray:
-        return self.load_depth()
+    def depth(self, out: np.ndarray | None = None) -> np.ndarray:
+        return self.load_depth(out)
 
 
 @dataclass(eq=False)
@@ -230,17 +231,24 @@ def read_color(path: Path, intrinsics: Intrinsics | None = None) -> np.ndarray:
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
-def read_depth(path: Path, depth_scale: float, intrinsics: Intrinsics | None = None
-               ) -> np.ndarray:
+def read_depth(path: Path, depth_scale: float, intrinsics: Intrinsics | None = None,
+               out: np.ndarray | None = None) -> np.ndarray:
     """Read a uint16 depth PNG as float32 metres (0 = invalid); its size must match
-    ``intrinsics``."""
+    ``intrinsics``. With ``out`` (float32 HxW) the metres are written there, with no
+    temporary, and ``out`` is returned."""
     image = read_image(path, cv2.IMREAD_UNCHANGED, "depth image")
     if image.dtype != np.uint16 or image.ndim != 2:
         channels = "" if image.ndim == 2 else f"{image.shape[2]}-channel "
         raise InputError(f"depth image must be single-channel uint16, not {channels}"
                          f"{image.dtype}", path)
     _check_size(image, intrinsics, path, "depth image", "depth_intrinsics")
-    return image.astype(np.float32) / np.float32(depth_scale)
+    if out is None:
+        return image.astype(np.float32) / np.float32(depth_scale)
+    if out.shape != image.shape:
+        raise InputError(f"depth image is {image.shape[1]}x{image.shape[0]} but "
+                         f"{out.shape[1]}x{out.shape[0]} was expected", path)
+    # the same float32 quotient as above: uint16 -> float32 is exact
+    return np.divide(image, np.float32(depth_scale), out=out, dtype=np.float32)
 
 
 def read_gt(path: Path, num_vertices: int) -> np.ndarray:
@@ -365,8 +373,8 @@ def read_scene(root: str | Path) -> Scene:
         frames.append(Frame(
             frame_id, pose,
             load_color=lambda p=color_path: read_color(p, color_k),  # type: ignore[misc]
-            load_depth=lambda p=depth_path: read_depth(p, depth_scale,  # type: ignore[misc]
-                                                       depth_k),
+            load_depth=lambda out, p=depth_path: read_depth(  # type: ignore[misc]
+                p, depth_scale, depth_k, out),
         ))
     if invalid:
         warnings.warn(f"{root}: skipped {invalid} of {len(ids)} frames whose pose is not finite",

@@ -8,18 +8,32 @@ label maps to the depth resolution by nearest neighbour through the two intrinsi
 core works at the depth resolution); run the core; write ``prediction.npz``, the ScanNet
 benchmark files, ``instances.ply``, ``preview.png`` and ``run.json`` (parameters, versions,
 timings, counts).
+
+The frames decode in the background: as soon as the scene is read, a pool of threads
+decodes every depth map, and every label map that needs no writing (precomputed masks, or
+a cache that holds every frame), straight into the core's T x H x W arrays, while the
+calling thread reads the mesh, imports the core and reads the superpoints. So the stages
+of ``run.json`` overlap: ``masks`` and ``read_depth`` are the seconds from submitting
+their frames to the last one decoded, and run in part during ``read_scene`` (plugins,
+scene, mesh, checks) and ``superpoints``; label maps that a provider computes (and
+caches) are made one frame after the other as before, and ``masks`` is then the time that
+took. Errors are raised in the order of a serial run: the scene's, then the first failed
+frame's label map, the superpoints', the first failed frame's depth map.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
 import platform
+import threading
 import time
 import warnings
-from collections.abc import Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -33,10 +47,12 @@ from cdis_toolkit.errors import InputError
 from cdis_toolkit.hookspecs import SceneContext
 from cdis_toolkit.masks import (
     SCORES_FILE,
+    frame_label_map,
     load_or_compute_masks,
     prepare_mask_cache,
     read_scores,
     write_scores,
+    writes_nothing,
 )
 from cdis_toolkit.mesh import Mesh
 from cdis_toolkit.options import split_pairs
@@ -153,52 +169,158 @@ def label_map_sampler(color: Intrinsics, depth: Intrinsics) -> np.ndarray | None
     return index.astype(np.int64).reshape(-1)
 
 
-def _resample(labels: np.ndarray, sampler: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray:
-    if sampler is None:
-        return labels.astype(np.int32, copy=False)
-    flat = labels.reshape(-1)
-    out = np.where(sampler >= 0, flat[np.maximum(sampler, 0)], 0)
-    return out.reshape(shape).astype(np.int32, copy=False)
+class _Resampler:
+    """Writes a colour-resolution label map into a depth-resolution frame of the T x H x W
+    array, through :func:`label_map_sampler`, with no temporary."""
+
+    def __init__(self, color: Intrinsics, depth: Intrinsics) -> None:
+        sampler = label_map_sampler(color, depth)
+        self.source = None if sampler is None else np.maximum(sampler, 0)
+        self.outside = None if sampler is None else np.flatnonzero(sampler < 0)
+
+    def __call__(self, labels: np.ndarray, out: np.ndarray) -> None:
+        labels = labels.astype(np.int32, copy=False)
+        if self.source is None or self.outside is None:
+            out[...] = labels
+            return
+        flat = out.reshape(-1)  # a view: ``out`` is one frame of a C-contiguous array
+        np.take(labels.reshape(-1), self.source, out=flat, mode="clip")
+        flat[self.outside] = 0
 
 
 def _label_maps(scene: Scene, provider: Any, cache_dir: Path | None, out: np.ndarray,
                 progress: Progress) -> None:
-    """Fill ``out`` (int32 T x H x W at depth resolution) with the provider's label maps."""
-    sampler = label_map_sampler(scene.color_intrinsics, scene.depth_intrinsics)
-    shape = (scene.depth_intrinsics.height, scene.depth_intrinsics.width)
+    """Fill ``out`` (int32 T x H x W at depth resolution) with the provider's label maps,
+    computing and caching those not cached yet, in frame order."""
+    resample = _Resampler(scene.color_intrinsics, scene.depth_intrinsics)
     start = 0
     with progress.stage("masks", len(scene.frames)) as advance:
         for first in range(0, len(scene.frames), MASK_CHUNK):
             part = dataclasses.replace(scene, frames=scene.frames[first:first + MASK_CHUNK])
             for offset, labels in enumerate(load_or_compute_masks(part, provider, cache_dir,
                                                                   Relay(advance))):
-                out[start + offset] = _resample(labels, sampler, shape)
+                resample(labels, out[start + offset])
             start += len(part.frames)
-    if cache_dir is not None and (cache_dir / SCORES_FILE).is_file():
-        # chunked calls leave scores.json ordered by chunk; restore the scene's frame order
-        scores_path = cache_dir / SCORES_FILE
-        order = [frame.id for frame in scene.frames]
-        scores = read_scores(scores_path)
-        if list(scores) != [i for i in order if i in scores] + sorted(set(scores) - set(order)):
-            write_scores(scores_path, scores, order)
 
 
-def _depths(scene: Scene, out: np.ndarray, progress: Progress) -> None:
-    """Fill ``out`` (float32 T x H x W metres) with the frames' depth maps, decoded on
-    several threads (PNG decoding releases the GIL)."""
-    shape = out.shape[1:]
-    from cdis_toolkit.core.chunks import thread_count
+def _restore_score_order(scene: Scene, cache_dir: Path | None) -> None:
+    """Chunked calls leave scores.json ordered by chunk; restore the scene's frame order."""
+    if cache_dir is None or not (cache_dir / SCORES_FILE).is_file():
+        return
+    scores_path = cache_dir / SCORES_FILE
+    order = [frame.id for frame in scene.frames]
+    scores = read_scores(scores_path)
+    if list(scores) != [i for i in order if i in scores] + sorted(set(scores) - set(order)):
+        write_scores(scores_path, scores, order)
 
-    with ThreadPoolExecutor(min(4, thread_count())) as pool, \
-            progress.stage("depth", len(scene.frames)) as advance:
-        for index, (frame, depth) in enumerate(
-                zip(scene.frames, pool.map(lambda f: f.depth(), scene.frames), strict=True)):
-            if depth.shape != shape:
-                raise InputError(f"depth map of frame {frame.id} is {depth.shape[1]}x"
-                                 f"{depth.shape[0]} but scene.json says {shape[1]}x{shape[0]}",
-                                 scene.root)
-            out[index] = depth
-            advance(1)
+
+_RETAINED_BYTES = 64 << 20
+"""Freed heap memory glibc keeps for reuse (per arena) while frames decode."""
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # <malloc.h>
+_DEFAULT_TRIM_THRESHOLD = 128 << 10
+
+
+def _libc() -> Any:
+    """The process's C library through ctypes when it is glibc (for ``mallopt``), else None."""
+    if platform.libc_ver()[0] != "glibc":
+        return None
+    import ctypes
+
+    return ctypes.CDLL(None)
+
+
+def _retain_freed_memory() -> None:
+    """Make glibc keep freed buffers for reuse while the frames decode (``mallopt``: heap
+    blocks up to 32 MB, up to :data:`_RETAINED_BYTES` of free memory); a no-op on other C
+    libraries.
+
+    Decoding a frame allocates and frees a few MB of buffers (the PNG's bytes, the decoded
+    image, the mask provider's temporaries). With glibc's adaptive defaults the decoding
+    threads handed that memory back to the kernel and faulted it in again for the next
+    frame: some 450,000 page faults and 2 s of CPU for the 300 frames of
+    ``benchmarks/bench_segment.py``, as much as the decoding itself.
+    """
+    libc = _libc()
+    if libc is not None:
+        libc.mallopt(_M_MMAP_THRESHOLD, 32 << 20)
+        libc.mallopt(_M_TRIM_THRESHOLD, _RETAINED_BYTES)
+
+
+def _release_freed_memory() -> None:
+    """Once the frames are in: hand the free memory kept back to the kernel
+    (``malloc_trim``) and trim as glibc does by default from then on, so that the peak
+    memory of the core is what it was."""
+    libc = _libc()
+    if libc is not None:
+        libc.malloc_trim(0)
+        libc.mallopt(_M_TRIM_THRESHOLD, _DEFAULT_TRIM_THRESHOLD)
+
+
+class _FrameDecoding:
+    """Decodes frames into the T x H x W arrays on a pool of threads, in the background.
+
+    Each job writes one frame of its array. PNG decoding and the numpy conversions release
+    the GIL, so the depth maps and label maps decode on every core while the calling thread
+    reads the mesh and the superpoints. :meth:`wait` re-raises the error of the first failed
+    frame, as a serial loop would; leaving the ``with`` block cancels what has not started.
+    """
+
+    def __init__(self, workers: int) -> None:
+        self._pool = ThreadPoolExecutor(max(1, workers), thread_name_prefix="cdis-decode")
+        self._lock = threading.Lock()
+        self._submitted: dict[str, float] = {}
+        self._finished: dict[str, float] = {}
+
+    def __enter__(self) -> _FrameDecoding:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Cancel the jobs not started, wait for the others; idempotent."""
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def submit(self, kind: str, count: int, work: Callable[[int], None]) -> list[Future[None]]:
+        """Run ``work(index)`` for every frame index; ``kind`` names the stage."""
+        self._submitted[kind] = time.perf_counter()
+        return [self._pool.submit(self._timed, kind, work, index) for index in range(count)]
+
+    def _timed(self, kind: str, work: Callable[[int], None], index: int) -> None:
+        work(index)
+        done = time.perf_counter()
+        with self._lock:
+            self._finished[kind] = max(self._finished.get(kind, done), done)
+
+    def wait(self, kind: str, jobs: Sequence[Future[None]], progress: Progress) -> float:
+        """Wait for the jobs in frame order, shown as stage ``kind``; seconds from their
+        submission to the last one done."""
+        with progress.stage(kind, len(jobs)) as advance:
+            for job in jobs:
+                job.result()
+                advance(1)
+        return self._finished.get(kind, self._submitted[kind]) - self._submitted[kind]
+
+
+def _label_map_job(scene: Scene, provider: Any, cache_dir: Path | None,
+                   out: np.ndarray) -> Callable[[int], None]:
+    """Decoding job: the label map of frame ``index``, resampled into ``out[index]``."""
+    resample = _Resampler(scene.color_intrinsics, scene.depth_intrinsics)
+
+    def job(index: int) -> None:
+        labels, _ = frame_label_map(scene, scene.frames[index], provider, cache_dir)
+        resample(labels, out[index])
+
+    return job
+
+
+def _depth_job(scene: Scene, out: np.ndarray) -> Callable[[int], None]:
+    """Decoding job: the depth map of frame ``index`` in metres, into ``out[index]``."""
+
+    def job(index: int) -> None:
+        scene.frames[index].depth(out[index])
+
+    return job
 
 
 def load_superpoints(mesh: Mesh, backend: Any, backend_name: str, options: dict[str, str],
@@ -361,16 +483,28 @@ def _create(kind: str, name: str, options: Mapping[str, str]) -> Any:
     return get_registry().create(kind, name, dict(options))
 
 
-def segment_scene_dir(scene_dir: Path, out: Path, config: SegmentConfig,
-                      progress: Progress | None = None) -> SegmentOutcome:
-    """Segment the ``cdis-scene/1`` folder ``scene_dir`` into ``out``; see the module doc."""
-    from cdis_toolkit.core import STAGES, segment_scene
-    from cdis_toolkit.predictions import Prediction, write_prediction
+@dataclass
+class _Opened:
+    """A scene opened for a run: its plugins, its frames decoding into the core's arrays."""
 
-    progress = progress if progress is not None else Progress("quiet")
-    scene_dir, out = Path(scene_dir), Path(out)
-    started = time.perf_counter()
-    timings: dict[str, float] = {}
+    masks_name: str
+    provider: Any
+    backend: Any
+    scene: Scene
+    cache_dir: Path | None
+    """``OUT/masks-<provider>``; None for precomputed masks."""
+    label_maps: np.ndarray
+    """int32 T x H x W at the depth resolution."""
+    depths: np.ndarray
+    """float32 T x H x W metres."""
+    decoding: _FrameDecoding
+    depth_jobs: list[Future[None]]
+    label_jobs: list[Future[None]] | None
+    """None until the label maps are known to need no writing (then they decode too)."""
+
+
+def _open(scene_dir: Path, out: Path, config: SegmentConfig) -> _Opened:
+    """Create the plugins, read the scene and start decoding its frames (writes nothing)."""
     masks_name = config.masks or default_mask_provider(scene_dir)
     provider = _create("masks", masks_name, config.mask_options)
     backend = _create("superpoints", config.superpoints, config.superpoint_options)
@@ -378,6 +512,84 @@ def segment_scene_dir(scene_dir: Path, out: Path, config: SegmentConfig,
     if not scene.frames:
         raise InputError("no frame has a valid pose (every pose has a non-finite entry)",
                          scene_dir / "pose")
+    k, frames = scene.depth_intrinsics, len(scene.frames)
+    label_maps = np.zeros((frames, k.height, k.width), dtype=np.int32)
+    depths = np.zeros((frames, k.height, k.width), dtype=np.float32)
+    cache_dir = None if masks_name == PRECOMPUTED else out / f"masks-{masks_name}"
+    from cdis_toolkit.core.chunks import thread_count
+
+    _retain_freed_memory()
+    decoding = _FrameDecoding(min(4, thread_count()))
+    try:
+        label_jobs = None
+        if cache_dir is None and writes_nothing(scene, provider, None):
+            label_jobs = decoding.submit("masks", frames,
+                                         _label_map_job(scene, provider, None, label_maps))
+        depth_jobs = decoding.submit("depth", frames, _depth_job(scene, depths))
+    except BaseException:
+        decoding.close()
+        raise
+    return _Opened(masks_name, provider, backend, scene, cache_dir, label_maps, depths,
+                   decoding, depth_jobs, label_jobs)
+
+
+def _read_label_maps(opened: _Opened, config: SegmentConfig, progress: Progress) -> float:
+    """Fill ``opened.label_maps``: decoded with the depth maps where nothing needs writing,
+    else computed (and cached) here in frame order. Returns the seconds it took."""
+    clock = time.perf_counter()
+    scene, cache_dir, frames = opened.scene, opened.cache_dir, len(opened.scene.frames)
+    if cache_dir is not None:
+        prepare_mask_cache(cache_dir, scene, opened.masks_name, dict(config.mask_options))
+        if writes_nothing(scene, opened.provider, cache_dir):  # all cached: decode them too
+            opened.label_jobs = opened.decoding.submit(
+                "masks", frames, _label_map_job(scene, opened.provider, cache_dir,
+                                                opened.label_maps))
+    if opened.label_jobs is None:
+        _label_maps(scene, opened.provider, cache_dir, opened.label_maps, progress)
+        seconds = time.perf_counter() - clock
+    else:
+        seconds = opened.decoding.wait("masks", opened.label_jobs, progress)
+    _restore_score_order(scene, cache_dir)
+    return seconds
+
+
+def segment_scene_dir(scene_dir: Path, out: Path, config: SegmentConfig,
+                      progress: Progress | None = None,
+                      claim: Callable[[Path], AbstractContextManager[Any]] | None = None
+                      ) -> SegmentOutcome:
+    """Segment the ``cdis-scene/1`` folder ``scene_dir`` into ``out``; see the module doc.
+
+    ``claim(out)``, when given, is the context the run happens in (``cdis segment`` marks
+    its output folder incomplete with it). It is entered once the frames are decoding, since
+    it may import slow modules, but before anything is checked or written: an error in
+    opening the scene is raised inside it, as if it had been entered first.
+    """
+    progress = progress if progress is not None else Progress("quiet")
+    scene_dir, out = Path(scene_dir), Path(out)
+    started = time.perf_counter()
+    opening: _Opened | Exception
+    try:
+        opening = _open(scene_dir, out, config)
+    except Exception as exc:  # raised below, inside ``claim``
+        opening = exc
+    with contextlib.ExitStack() as stack:
+        if isinstance(opening, _Opened):
+            stack.callback(_release_freed_memory)  # also when the run fails
+            stack.enter_context(opening.decoding)
+        if claim is not None:
+            clock = time.perf_counter()
+            stack.enter_context(claim(out))
+            started += time.perf_counter() - clock  # not a stage: as when claimed before
+        if isinstance(opening, Exception):
+            raise opening
+        return _segment(opening, scene_dir, out, config, progress, started)
+
+
+def _segment(opened: _Opened, scene_dir: Path, out: Path, config: SegmentConfig,
+             progress: Progress, started: float) -> SegmentOutcome:
+    """The run once :func:`_open` has started decoding the frames."""
+    scene, masks_name, cache_dir = opened.scene, opened.masks_name, opened.cache_dir
+    timings: dict[str, float] = {}
     mesh = scene.mesh()
     _check_vertices(mesh, scene_dir)
     check_color_sizes(scene)
@@ -390,22 +602,17 @@ def segment_scene_dir(scene_dir: Path, out: Path, config: SegmentConfig,
     progress.detail(f"parameters: {config.params.to_dict()}", 2)
     if config.masks is None:
         progress.note(f"{scene.name}: masks from {masks_name} (name another with --masks)")
+    # imported while the frames decode: numba and scipy take a while
+    from cdis_toolkit.core import STAGES, segment_scene
+    from cdis_toolkit.predictions import Prediction, write_prediction
 
-    clock = time.perf_counter()
-    k = scene.depth_intrinsics
-    frames = len(scene.frames)
-    label_maps = np.zeros((frames, k.height, k.width), dtype=np.int32)
-    cache_dir = None if masks_name == PRECOMPUTED else out / f"masks-{masks_name}"
-    if cache_dir is not None:
-        prepare_mask_cache(cache_dir, scene, masks_name, dict(config.mask_options))
-    _label_maps(scene, provider, cache_dir, label_maps, progress)
-    timings["masks"] = time.perf_counter() - clock
+    timings["masks"] = _read_label_maps(opened, config, progress)
 
     clock = time.perf_counter()
     progress.note("superpoints ...")
     superpoint_options = dict(config.superpoint_options)
     try:
-        segments, reused = load_superpoints(mesh, backend, config.superpoints,
+        segments, reused = load_superpoints(mesh, opened.backend, config.superpoints,
                                             superpoint_options,
                                             SceneContext(scene.name, scene.root), out / SEGS_FILE)
     except InputError as exc:  # a backend's complaint about the mesh names no file
@@ -414,15 +621,15 @@ def segment_scene_dir(scene_dir: Path, out: Path, config: SegmentConfig,
         raise InputError(str(exc), scene_dir / "mesh.ply") from None
     timings["superpoints"] = time.perf_counter() - clock
 
-    clock = time.perf_counter()
-    depths = np.zeros((frames, k.height, k.width), dtype=np.float32)
-    _depths(scene, depths, progress)
+    timings["read_depth"] = opened.decoding.wait("depth", opened.depth_jobs, progress)
+    opened.decoding.close()
+    _release_freed_memory()
     poses = np.stack([frame.pose for frame in scene.frames])
-    timings["read_depth"] = time.perf_counter() - clock
 
     progress.note("CDIS core ...")
-    result = segment_scene(depths, poses, k, label_maps, mesh.vertices, segments, config.params)
-    del depths, label_maps
+    result = segment_scene(opened.depths, poses, scene.depth_intrinsics, opened.label_maps,
+                           mesh.vertices, segments, config.params)
+    del opened.depths, opened.label_maps
     progress.detail("core: " + ", ".join(f"{stage} {result.timings[stage]:.2f} s"
                                          for stage in STAGES))
     progress.detail("read: " + ", ".join(f"{step} {seconds:.2f} s"
@@ -445,6 +652,6 @@ def segment_scene_dir(scene_dir: Path, out: Path, config: SegmentConfig,
                           "reused_cache": reused}
     record = _run_record(scene, masks_record, superpoints_record, config, result, timings)
     write_text(out / RUN_FILE, json.dumps(record, indent=2) + "\n")
-    return SegmentOutcome(scene=scene.name, out=out, masks=masks_name, frames=frames,
+    return SegmentOutcome(scene=scene.name, out=out, masks=masks_name, frames=len(scene.frames),
                           num_instances=result.num_instances, counts=dict(result.counts),
                           core_timings=dict(result.timings), timings=timings)
