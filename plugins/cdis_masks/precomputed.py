@@ -151,7 +151,7 @@ class PrecomputedProvider:
             ids = image.astype(np.uint16).view(np.int16).astype(np.int32)
             raw = np.where(ids < 0, 0, ids + 1)
         else:
-            raw = image.astype(np.int32)
+            raw = image  # uint8 / uint16: no negative ids, no conversion needed
         labels, original = _consecutive(raw)
         if self._resolved == "maskclustering":
             scores = original.astype(np.float32) / max(float(original.max(initial=1)), 1.0)
@@ -220,8 +220,10 @@ class PrecomputedProvider:
 
 
 def _consecutive(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Relabel ids >= 1 to 1..K in increasing order; also return the original id of each."""
-    raw = np.where(raw > 0, raw, 0)
+    """Relabel ids >= 1 to 1..K in increasing order (int32 labels, 0 none); also return the
+    original id of each."""
+    if raw.dtype.kind != "u":  # unsigned ids (a PNG's) are never negative
+        raw = np.where(raw > 0, raw, 0)
     top = int(raw.max(initial=0))
     if top <= 4 * raw.size + MAX_LABEL:  # a histogram is much faster than sorting
         ids = np.flatnonzero(np.bincount(raw.reshape(-1), minlength=top + 1))
