@@ -40,6 +40,7 @@ CONFIGURATIONS: dict[str, tuple[str, list[str]]] = {
     "no-consolidation": ("--no-consolidation", ["--no-consolidation"]),
     "no-additions": ("paper, completion and split vote off",
                      ["--param", "completion=false", "--param", "split_vote_share=0"]),
+    "no-occlusion": ("paper, mesh occlusion off", ["--param", "occlusion_tolerance=0"]),
 }
 """Key: (row label, ``cdis segment`` flags)."""
 

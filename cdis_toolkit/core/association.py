@@ -1,20 +1,38 @@
 """Superpoint visibility and the per-frame association A_t(s) of superpoints with masks.
 
 A mesh vertex is visible in frame t where it projects inside the image in front of the
-camera onto a pixel with valid depth and |z - D_t| <= ``visibility_tolerance``. The visible
-vertices of superpoint s form its footprint Pi_t(s); s is associated with the mask that
-covers the largest share of the footprint (Eq. 3; equations are numbered as in
-docs/method.md):
+camera onto a pixel with valid depth and |z - D_t| <= ``visibility_tolerance``, and no
+other superpoint of the mesh hides it (below). The visible vertices of superpoint s form its
+footprint Pi_t(s); s is associated with the mask that covers the largest share of the
+footprint (Eq. 3; equations are numbered as in docs/method.md):
 
     A_t(s) = argmax_u |Pi_t(s) and {M_t = u}| / |Pi_t(s)|
 
 only when at least ``min_visible_vertices`` vertices of s are visible and the winning share
 is at least ``association_share`` (pixels without a mask count in the denominator, so a
 superpoint that is mostly unmasked in a frame stays unassociated there). Ties go to the
-lower mask id. One numba pass over frames x vertices does projection, depth test and the
-footprint counts, superpoint by superpoint, skipping superpoints whose bounding sphere lies
-outside the view frustum; ranges of frames run on threads (:mod:`~cdis_toolkit.core.chunks`),
-each writing only its own rows, so the result does not depend on the thread count.
+lower mask id.
+
+*Mesh occlusion* (``occlusion_tolerance`` > 0; not in the paper). The depth test alone lets
+a surface a centimetre or two behind another one pass (the wall behind a picture or a
+poster), and such a vertex reads the label of the pixel in front of it: the object's mask
+claims the wall. So the kernel keeps, per image cell of ``occlusion_cell`` pixels, the
+superpoint with the nearest depth-tested vertex, and a vertex of another superpoint in that
+cell is *hidden* when the two superpoints lie within 30 degrees of parallel and the nearer
+one lies more than ``occlusion_tolerance`` in front of it (its nearest vertex and, where it
+is planar, its plane along the ray). Hidden vertices leave the footprint, and superpoints
+count as *seen* in a frame by the footprint after this rule. A superpoint hidden (nearly)
+whole in a frame, which would have fewer than ``min_visible_vertices`` left, keeps all of
+them (the underside of a thin table top: the mask in front of it is its own object's),
+unless it continues a surface seen in its own right (:func:`_continuations`: the wall
+patch behind the middle of a door goes on from the wall around the door); then it is seen
+but associated with nothing.
+
+One numba pass over frames x vertices does projection, depth test and the footprint counts,
+superpoint by superpoint (with the occlusion, a second pass over the recorded vertices of
+the frame), skipping superpoints whose bounding sphere lies outside the view frustum;
+ranges of frames run on threads (:mod:`~cdis_toolkit.core.chunks`), each writing only its
+own rows, so the result does not depend on the thread count.
 """
 
 from __future__ import annotations
@@ -25,6 +43,7 @@ import numba
 import numpy as np
 
 from cdis_toolkit.core.chunks import for_chunks
+from cdis_toolkit.core.completion import touching_superpoints
 from cdis_toolkit.core.labels import FrameLabels
 from cdis_toolkit.core.params import CdisParams
 from cdis_toolkit.scene import Intrinsics
@@ -33,6 +52,15 @@ __all__ = ["Associations", "associate_superpoints"]
 
 _BATCH_CELLS = 1 << 22
 """Frames are processed in batches of at most this many (frame, superpoint) cells."""
+_PARALLEL = 0.866
+"""Only a superpoint within 30 degrees of parallel (|cos| of the normals at least this) hides
+another: a surface layered in front of another, not the side face beside a convex edge."""
+_COPLANAR = 0.01
+"""A superpoint continues another's surface when its centre lies within this (m) of the
+other's plane and the two are near-parallel."""
+_FLATNESS = 0.01
+"""A superpoint whose vertices lie within this RMS distance (m) of their plane hides other
+superpoints only behind that plane (see :func:`_hidden`)."""
 
 
 @dataclass(frozen=True)
@@ -43,7 +71,7 @@ class Associations:
     :class:`~cdis_toolkit.core.labels.FrameLabels`); ``share`` float32: the winning share of
     the footprint. ``seen_frame``/``seen_superpoint`` (int64, sorted by frame then
     superpoint): every (frame, superpoint) where the superpoint had at least
-    ``min_visible_vertices`` visible vertices, associated or not.
+    ``min_visible_vertices`` visible vertices (after the occlusion rule), associated or not.
     """
 
     frame: np.ndarray
@@ -59,12 +87,18 @@ class Associations:
 
 @numba.njit(cache=True, nogil=True)
 def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndarray,
-                radii: np.ndarray, depths: np.ndarray, labels: np.ndarray, lut: np.ndarray,
-                raw_offsets: np.ndarray, max_masks: int, world_to_camera: np.ndarray,
-                frames: np.ndarray, tolerance: float, fx: float, fy: float, cx: float,
-                cy: float, first: int, last: int, best_label: np.ndarray,
-                best_count: np.ndarray, visible: np.ndarray) -> None:  # pragma: no cover
-    """Rows ``first..last-1`` (of ``frames``) of the three int32 batch x S outputs."""
+                radii: np.ndarray, planes: np.ndarray, depths: np.ndarray, labels: np.ndarray,
+                lut: np.ndarray, raw_offsets: np.ndarray, max_masks: int,
+                world_to_camera: np.ndarray, frames: np.ndarray, tolerance: float,
+                occlusion: float, cell: int, least: int, parallel: float, fx: float, fy: float, cx: float, cy: float,
+                first: int, last: int, best_label: np.ndarray, best_count: np.ndarray,
+                visible: np.ndarray, whole: np.ndarray) -> None:  # pragma: no cover
+    """Rows ``first..last-1`` (of ``frames``) of the four batch x S outputs.
+
+    ``visible`` (int32): the footprint's size, the vertices that pass the depth test and
+    (with ``occlusion`` > 0) that no other superpoint hides (:func:`_hidden`), or all of
+    them where fewer than ``least`` would be left; ``whole`` (int8) is 1 there.
+    """
     height, width = depths.shape[1], depths.shape[2]
     num_superpoints = len(first_vertex) - 1
     # frustum side planes through the camera centre (pixel centres -0.5 .. size - 0.5)
@@ -72,13 +106,29 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
     nr = np.array([-fx, 0.0, width - 0.5 - cx]) / np.sqrt(fx * fx + (width - 0.5 - cx) ** 2)
     nt = np.array([0.0, fy, cy + 0.5]) / np.sqrt(fy * fy + (cy + 0.5) ** 2)
     nb = np.array([0.0, -fy, height - 0.5 - cy]) / np.sqrt(fy * fy + (height - 0.5 - cy) ** 2)
+    occluding = occlusion > 0.0
+    cells_x = (width + cell - 1) // cell
+    num_cells = cells_x * ((height + cell - 1) // cell) if occluding else 0
+    cell_z = np.empty(num_cells)
+    cell_owner = np.empty(num_cells, dtype=np.int64)
+    kept = len(vertices) if occluding else 0
+    point = np.empty((kept, 3))
+    point_cell = np.empty(kept, dtype=np.int64)
+    point_label = np.empty(kept, dtype=np.int64)
+    hidden = np.empty(kept, dtype=np.bool_)
+    listed = np.empty(num_superpoints if occluding else 0, dtype=np.int64)
+    listed_first = np.empty(num_superpoints + 1 if occluding else 0, dtype=np.int64)
+    counts = np.zeros(max_masks + 1, dtype=np.int32)
+    touched = np.empty(max_masks + 1, dtype=np.int64)
     for b in range(first, last):
         t = frames[b]
         m = world_to_camera[t]
         raw0 = raw_offsets[t]
         raw_n = raw_offsets[t + 1] - raw0
-        counts = np.zeros(max_masks + 1, dtype=np.int32)
-        touched = np.empty(max_masks + 1, dtype=np.int64)
+        cell_z[:] = np.inf
+        cell_owner[:] = -1
+        stored = 0
+        num_listed = 0
         for s in range(num_superpoints):
             # cull superpoints whose bounding sphere lies outside the view frustum
             gx, gy, gz = centres[s, 0], centres[s, 1], centres[s, 2]
@@ -91,6 +141,10 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
                 continue
             seen = 0
             used = 0
+            if occluding:
+                listed[num_listed] = s
+                listed_first[num_listed] = stored
+                num_listed += 1
             for i in range(first_vertex[s], first_vertex[s + 1]):
                 vx, vy, vz = vertices[i, 0], vertices[i, 1], vertices[i, 2]
                 z = m[2, 0] * vx + m[2, 1] * vy + m[2, 2] * vz + m[2, 3]
@@ -111,6 +165,51 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
                 seen += 1
                 raw = labels[t, iv, iu]
                 label = lut[raw0 + raw] if 0 < raw < raw_n else 0
+                if occluding:
+                    # first pass: remember the vertex, keep the nearest superpoint per cell
+                    c = (iv // cell) * cells_x + iu // cell
+                    point[stored, 0], point[stored, 1], point[stored, 2] = x, y, z
+                    point_cell[stored] = c
+                    point_label[stored] = label
+                    stored += 1
+                    if z < cell_z[c]:
+                        cell_z[c] = z
+                        cell_owner[c] = s
+                    continue
+                if label == 0:
+                    continue
+                if counts[label] == 0:
+                    touched[used] = label
+                    used += 1
+                counts[label] += 1
+            if occluding:
+                continue
+            visible[b, s] = seen
+            _best(counts, touched, used, b, s, best_label, best_count)
+        if not occluding:
+            continue
+        listed_first[num_listed] = stored
+        for j in range(num_listed):
+            # second pass: count the vertices that no other superpoint hides
+            s = listed[j]
+            seen = 0
+            used = 0
+            low, high = listed_first[j], listed_first[j + 1]
+            unhidden = 0
+            for k in range(low, high):
+                c = point_cell[k]
+                hidden[k] = _hidden(point[k, 0], point[k, 1], point[k, 2], s, cell_owner[c],
+                                    cell_z[c], planes, m, occlusion, parallel)
+                unhidden += not hidden[k]
+            # a superpoint hidden (almost) whole keeps all its vertices: its own back faces
+            # behind a thin front (a table top's underside) are better evidence than none
+            behind = unhidden < least <= high - low
+            whole[b, s] = behind
+            for k in range(low, high):
+                if hidden[k] and not behind:
+                    continue
+                seen += 1
+                label = point_label[k]
                 if label == 0:
                     continue
                 if counts[label] == 0:
@@ -118,14 +217,50 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
                     used += 1
                 counts[label] += 1
             visible[b, s] = seen
-            top, top_label = 0, 0
-            for j in range(used):
-                label = touched[j]
-                if counts[label] > top or (counts[label] == top and label < top_label):
-                    top, top_label = counts[label], label
-                counts[label] = 0
-            best_count[b, s] = top
-            best_label[b, s] = top_label
+            _best(counts, touched, used, b, s, best_label, best_count)
+
+
+@numba.njit(cache=True, nogil=True)
+def _best(counts: np.ndarray, touched: np.ndarray, used: int, b: int, s: int,
+          best_label: np.ndarray, best_count: np.ndarray) -> None:  # pragma: no cover
+    """The winning mask of one footprint (ties to the lower id); resets ``counts``."""
+    top, top_label = 0, 0
+    for j in range(used):
+        label = touched[j]
+        if counts[label] > top or (counts[label] == top and label < top_label):
+            top, top_label = counts[label], label
+        counts[label] = 0
+    best_count[b, s] = top
+    best_label[b, s] = top_label
+
+
+@numba.njit(cache=True, nogil=True)
+def _hidden(x: float, y: float, z: float, s: int, owner: int, nearest: float,
+            planes: np.ndarray, m: np.ndarray, occlusion: float,
+            parallel: float) -> bool:  # pragma: no cover
+    """Whether the vertex at camera-frame ``x, y, z`` (m) of superpoint ``s`` is hidden by
+    superpoint ``owner``, the nearest in its image cell (at depth ``nearest``): the two lie
+    within the angle ``parallel`` (|cos| of their normals, where both are planar), and the
+    occluder lies more than ``occlusion`` metres in front of the vertex, at its nearest
+    vertex and, if planar, along the ray (so that coplanar neighbours seen obliquely do not
+    hide each other)."""
+    if owner < 0 or owner == s or not z > nearest + occlusion:
+        return False
+    nx, ny, nz, offset = planes[owner, 0], planes[owner, 1], planes[owner, 2], planes[owner, 3]
+    if np.isnan(offset):
+        return True
+    if not np.isnan(planes[s, 3]) and abs(
+            nx * planes[s, 0] + ny * planes[s, 1] + nz * planes[s, 2]) < parallel:
+        return False
+    # the plane n.X = offset in camera coordinates, and where the ray to the point meets it
+    ncx = m[0, 0] * nx + m[0, 1] * ny + m[0, 2] * nz
+    ncy = m[1, 0] * nx + m[1, 1] * ny + m[1, 2] * nz
+    ncz = m[2, 0] * nx + m[2, 1] * ny + m[2, 2] * nz
+    along = ncx * x + ncy * y + ncz * z
+    if along == 0.0:
+        return False
+    scale = (offset + ncx * m[0, 3] + ncy * m[1, 3] + ncz * m[2, 3]) / along
+    return scale > 0.0 and scale * z < z - occlusion
 
 
 def _superpoint_spheres(vertices: np.ndarray, superpoints: np.ndarray, num_superpoints: int
@@ -145,6 +280,29 @@ def _superpoint_spheres(vertices: np.ndarray, superpoints: np.ndarray, num_super
     return grouped, first, np.ascontiguousarray(centres), radii * (1 + 1e-9) + 1e-6
 
 
+def _superpoint_planes(grouped: np.ndarray, first: np.ndarray, centres: np.ndarray,
+                       flatness: float) -> np.ndarray:
+    """S x 4 float64: each superpoint's least-squares plane n . X = offset (unit normal n,
+    world metres), NaN for superpoints whose vertices lie farther than ``flatness`` metres
+    (RMS) from it or that have fewer than 3 vertices."""
+    sizes = np.diff(first)
+    owner = np.repeat(np.arange(len(sizes)), sizes)
+    offsets = grouped - centres[owner]
+    covariance = np.zeros((len(sizes), 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            covariance[:, a, b] = covariance[:, b, a] = np.bincount(
+                owner, weights=offsets[:, a] * offsets[:, b], minlength=len(sizes))
+    values, vectors = np.linalg.eigh(covariance / np.maximum(sizes, 1)[:, None, None])
+    normal = vectors[:, :, 0]
+    planes = np.empty((len(sizes), 4))
+    planes[:, :3] = normal
+    planes[:, 3] = np.einsum("ij,ij->i", normal, centres)
+    rough = (sizes < 3) | ~(np.sqrt(np.maximum(values[:, 0], 0.0)) <= flatness)
+    planes[rough] = np.nan
+    return np.ascontiguousarray(planes)
+
+
 def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_superpoints: int,
                           depths: np.ndarray, labels: np.ndarray, frame_labels: FrameLabels,
                           poses: np.ndarray, intrinsics: Intrinsics,
@@ -159,27 +317,37 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
     max_masks = int(frame_labels.counts.max()) if frames_total else 0
     batch = max(1, _BATCH_CELLS // max(1, num_superpoints))
     grouped, first, centres, radii = _superpoint_spheres(vertices, superpoints, num_superpoints)
+    occlusion = float(params.occlusion_tolerance)
+    cell = params.occlusion_cell_for(intrinsics.width)
+    planes = (_superpoint_planes(grouped, first, centres, _FLATNESS) if occlusion > 0
+              else np.zeros((0, 4)))
+    least = max(1, params.min_visible_vertices)
+    opened = np.zeros(num_superpoints, dtype=bool)  # seen with a footprint of its own
     pieces: list[tuple[np.ndarray, ...]] = []
     seen_pieces: list[tuple[np.ndarray, np.ndarray]] = []
     for start in range(0, frames_total, batch):
         frames = np.arange(start, min(frames_total, start + batch), dtype=np.int64)
         label, count, visible = (np.zeros((len(frames), num_superpoints), dtype=np.int32)
                                  for _ in range(3))
+        whole = np.zeros((len(frames), num_superpoints), dtype=np.int8)
 
         def batch_rows(a: int, b: int, frames: np.ndarray = frames, label: np.ndarray = label,
-                 count: np.ndarray = count, visible: np.ndarray = visible) -> None:
-            _footprints(grouped, first, centres, radii, depths, labels, frame_labels.lut,
-                        frame_labels.raw_offsets, max_masks, world_to_camera, frames,
-                        float(params.visibility_tolerance), intrinsics.fx, intrinsics.fy,
-                        intrinsics.cx, intrinsics.cy, a, b, label, count, visible)
+                       count: np.ndarray = count, visible: np.ndarray = visible,
+                       whole: np.ndarray = whole) -> None:
+            _footprints(grouped, first, centres, radii, planes, depths, labels,
+                        frame_labels.lut, frame_labels.raw_offsets, max_masks, world_to_camera,
+                        frames, float(params.visibility_tolerance), occlusion, cell,
+                        least, _PARALLEL,
+                        intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, a, b,
+                        label, count, visible, whole)
 
         for_chunks(len(frames), batch_rows)
-        enough = visible >= max(1, params.min_visible_vertices)
-        seen_rows, seen_cols = np.nonzero(enough)
+        opened |= ((visible >= least) & (whole == 0)).any(axis=0)
+        seen_rows, seen_cols = np.nonzero(visible >= least)
         seen_pieces.append((frames[seen_rows], seen_cols.astype(np.int64)))
         with np.errstate(invalid="ignore", divide="ignore"):
             share = count / np.maximum(visible, 1)
-        ok = enough & (label > 0) & (share >= params.association_share)
+        ok = (visible >= least) & (label > 0) & (share >= params.association_share)
         rows, cols = np.nonzero(ok)
         frame = frames[rows]
         slot = frame_labels.offsets[frame] + label[rows, cols]
@@ -191,4 +359,41 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
     else:
         frame = superpoint = slot = seen_frame = seen_superpoint = np.zeros(0, dtype=np.int64)
         share_all = np.zeros(0, dtype=np.float32)
+    if occlusion > 0 and len(superpoint):
+        behind = np.zeros(num_superpoints, dtype=bool)
+        behind[superpoint] = True
+        behind &= ~opened
+        if behind.any():
+            hidden_surface = _continuations(vertices, superpoints, centres, planes, opened,
+                                            behind, params.completion_cell)
+            keep = ~hidden_surface[superpoint]
+            frame, superpoint, slot, share_all = (frame[keep], superpoint[keep], slot[keep],
+                                                  share_all[keep])
     return Associations(frame, superpoint, slot, share_all, seen_frame, seen_superpoint)
+
+
+def _continuations(vertices: np.ndarray, superpoints: np.ndarray, centres: np.ndarray,
+                   planes: np.ndarray, opened: np.ndarray, behind: np.ndarray,
+                   cell: float) -> np.ndarray:
+    """Bool per superpoint: those of ``behind`` (associated only while hidden whole) that
+    continue a surface seen in its own right: coplanar with a touching ``opened``
+    superpoint, or with a touching one marked so (flood fill). The wall behind a picture
+    goes on from the wall around it; the underside of a table top continues no seen
+    surface (the top is 2.5 cm above it). ``centres`` S x 3 and ``planes`` S x 4 (see
+    :func:`_superpoint_planes`) world metres; contacts as in completion (``cell`` m)."""
+    num = len(opened)
+    contacts = touching_superpoints(vertices, superpoints, num, cell, among=behind).tocoo()
+    a, b = contacts.row, contacts.col
+    pick = behind[a] & ~np.isnan(planes[a, 3]) & ~np.isnan(planes[b, 3])
+    a, b = a[pick], b[pick]
+    parallel = np.abs(np.einsum("ij,ij->i", planes[a, :3], planes[b, :3])) >= _PARALLEL
+    offset = np.abs(np.einsum("ij,ij->i", planes[b, :3], centres[a]) - planes[b, 3])
+    coplanar = parallel & (offset <= _COPLANAR)
+    a, b = a[coplanar], b[coplanar]
+    marked = np.zeros(num, dtype=bool)
+    while True:
+        grown = marked.copy()
+        grown[a[opened[b] | marked[b]]] = True
+        if np.array_equal(grown, marked):
+            return marked
+        marked = grown

@@ -25,6 +25,8 @@ SCORINGS = ("support", "agreement", "frames", "constant")
 
 AUTO_STRIDE_WIDTH = 160
 """The automatic pixel stride samples a grid about this many pixels wide."""
+OCCLUSION_CELLS = 40
+"""The automatic occlusion cell divides the image width into about this many cells."""
 
 _TRUE = {"1", "true", "yes", "on"}
 _FALSE = {"0", "false", "no", "off"}
@@ -59,6 +61,16 @@ class CdisParams:
     # -- stage 2: association and 3D-guided merging -------------------------------------
     visibility_tolerance: float = 0.05
     """A vertex is visible in a frame where |its camera depth - D_t| <= this (m)."""
+    occlusion_tolerance: float = 0.005
+    """Mesh occlusion (m; 0 = off): a vertex that passes the depth test is still left out of
+    its superpoint's footprint when the nearest superpoint of its image cell, within 30
+    degrees of parallel to its own, lies more than this in front of it (its nearest vertex
+    and, if planar, its plane along the ray): the wall behind a picture 1-2 cm in front of
+    it (see core/association.py)."""
+    occlusion_cell: int = 0
+    """Mesh occlusion: side of the image cells (pixels of the depth resolution) in which the
+    nearest superpoint hides the vertices behind it; 0 = automatic:
+    ``max(1, round(width / OCCLUSION_CELLS))``, 8 at 320x240, 16 at 640x480."""
     min_visible_vertices: int = 5
     """A superpoint is associated in a frame only with at least this many visible vertices."""
     association_share: float = 0.5
@@ -100,6 +112,7 @@ class CdisParams:
         if self.queue_size < 1:
             raise InputError(f"parameter queue_size must be at least 1, not {self.queue_size}")
         for name in ("pixel_stride", "min_match_pixels", "min_mask_pixels", "min_track_frames",
+                     "occlusion_cell",
                      "min_visible_vertices", "min_supporting_frames", "min_instance_vertices"):
             if getattr(self, name) < 0:
                 raise InputError(f"parameter {name} must not be negative, not {getattr(self, name)}")
@@ -109,6 +122,9 @@ class CdisParams:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise InputError(f"parameter {name} must lie in [0, 1], not {value}")
+        if self.occlusion_tolerance < 0:
+            raise InputError("parameter occlusion_tolerance must not be negative metres (0 = "
+                             f"off), not {self.occlusion_tolerance}")
         for name in ("warp_tolerance", "visibility_tolerance", "completion_cell"):
             if not getattr(self, name) > 0:
                 raise InputError(f"parameter {name} must be positive metres, not {getattr(self, name)}")
@@ -121,6 +137,12 @@ class CdisParams:
         if self.pixel_stride > 0:
             return self.pixel_stride
         return max(1, int(round(width / AUTO_STRIDE_WIDTH)))
+
+    def occlusion_cell_for(self, width: int) -> int:
+        """The occlusion cell (pixels) for images ``width`` pixels wide (resolves 0)."""
+        if self.occlusion_cell > 0:
+            return self.occlusion_cell
+        return max(1, int(round(width / OCCLUSION_CELLS)))
 
     def with_overrides(self, **overrides: Any) -> CdisParams:
         """A copy with some fields replaced; string values (from the command line) are converted.
@@ -179,6 +201,7 @@ PRESETS: dict[str, CdisParams] = {
         tau_iomin3d=0.6,
         tau_co=0.3,
         visibility_tolerance=0.05,
+        occlusion_tolerance=0.0,
         association_share=0.6,
         min_supporting_frames=2,
         border_margin=0.02,

@@ -1,0 +1,170 @@
+"""Mesh occlusion in the association: a wall vertex right behind a picture is not seen."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from cdis_toolkit.core import PRESETS, CdisParams
+from cdis_toolkit.core.association import Associations, associate_superpoints
+from cdis_toolkit.core.labels import index_labels
+from cdis_toolkit.errors import InputError
+from cdis_toolkit.scene import Intrinsics
+
+K = Intrinsics(fx=100.0, fy=100.0, cx=39.5, cy=29.5, width=80, height=60)
+WALL_Z = 2.0
+PICTURE_Z = 1.985  # 1.5 cm in front of the wall, well inside the 5 cm depth test
+PARAMS = CdisParams(pixel_stride=1, min_mask_pixels=1, min_visible_vertices=3,
+                    occlusion_cell=4)
+
+
+def _grid(x0: float, x1: float, y0: float, y1: float, z: float, step: float) -> np.ndarray:
+    xs, ys = np.meshgrid(np.arange(x0, x1 + 1e-9, step), np.arange(y0, y1 + 1e-9, step))
+    return np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, z)], axis=1)
+
+
+def _pixel_of(x: float, z: float, f: float, c: float) -> float:
+    return x * f / z + c
+
+
+def _scene(wall_superpoint_behind: bool = True) -> dict[str, np.ndarray]:
+    """A camera at the origin looking down +z at a wall (z = 2 m) with a picture 1.5 cm in
+    front of it (x, y in [-0.3, 0.3] m). Superpoints: 0 the picture; 1 a wall patch that
+    lies mostly behind the picture (x in [-0.2, 0.5] m); 2 the rest of the wall. Masks:
+    1 on the picture's pixels, 2 on the wall's. The sensor depth is the nearest surface."""
+    picture = _grid(-0.3, 0.3, -0.3, 0.3, PICTURE_Z, 0.03)
+    wall = _grid(-0.8, 0.8, -0.5, 0.5, WALL_Z, 0.03)
+    patch = (wall[:, 0] >= -0.2) & (wall[:, 0] <= 0.5) & (np.abs(wall[:, 1]) <= 0.3)
+    vertices = np.concatenate([picture, wall])
+    superpoints = np.concatenate([np.zeros(len(picture), np.int64),
+                                  np.where(patch, 1, 2).astype(np.int64)])
+    if not wall_superpoint_behind:
+        superpoints[len(picture):] = 1
+    v, u = np.mgrid[0:K.height, 0:K.width].astype(np.float64)
+    # the picture covers the pixels whose ray meets it (its edges at +-0.3 m, depth 1.985 m)
+    x_at = (u - K.cx) / K.fx * PICTURE_Z
+    y_at = (v - K.cy) / K.fy * PICTURE_Z
+    on_picture = (np.abs(x_at) <= 0.3) & (np.abs(y_at) <= 0.3)
+    depth = np.where(on_picture, PICTURE_Z, WALL_Z).astype(np.float32)
+    labels = np.where(on_picture, 1, 2).astype(np.int32)
+    return {"vertices": vertices, "superpoints": superpoints, "depth": depth[None],
+            "labels": labels[None], "pose": np.eye(4)[None]}
+
+
+def _associate(scene: dict[str, np.ndarray], params: CdisParams) -> Associations:
+    superpoints = scene["superpoints"]
+    frame_labels = index_labels(scene["labels"], params)
+    return associate_superpoints(scene["vertices"], superpoints, int(superpoints.max()) + 1,
+                                 scene["depth"], scene["labels"], frame_labels, scene["pose"],
+                                 K, params)
+
+
+def _mask_of(assoc: Associations, superpoint: int, scene: dict[str, np.ndarray],
+             params: CdisParams) -> int:
+    """The raw label id superpoint ``superpoint`` is associated with (0: none)."""
+    frame_labels = index_labels(scene["labels"], params)
+    hit = np.flatnonzero(assoc.superpoint == superpoint)
+    if not len(hit):
+        return 0
+    compact = int(assoc.slot[hit[0]] - frame_labels.offsets[0])
+    return int(np.flatnonzero(frame_labels.lut == compact)[0])
+
+
+def test_the_wall_behind_a_picture_goes_to_the_wall_mask_only_with_mesh_occlusion() -> None:
+    scene = _scene()
+    off = _associate(scene, dataclasses.replace(PARAMS, occlusion_tolerance=0.0))
+    on = _associate(scene, PARAMS)
+    # without the rule the patch's hidden vertices read the picture's pixels and win it
+    assert _mask_of(off, 1, scene, PARAMS) == 1
+    assert _mask_of(on, 1, scene, PARAMS) == 2
+    # the picture itself and the rest of the wall are unchanged
+    for assoc in (off, on):
+        assert _mask_of(assoc, 0, scene, PARAMS) == 1
+        assert _mask_of(assoc, 2, scene, PARAMS) == 2
+
+
+def test_hidden_vertices_leave_the_footprint_and_share() -> None:
+    scene = _scene()
+    on = _associate(scene, PARAMS)
+    hit = np.flatnonzero(on.superpoint == 1)[0]
+    # the visible part of the patch (x in 0.3..0.5 m, beside the picture) is all wall mask
+    assert on.share[hit] == pytest.approx(1.0)
+
+
+def _patch_behind(scene: dict[str, np.ndarray], with_wall: bool) -> dict[str, np.ndarray]:
+    """Superpoint 3: the wall vertices wholly behind the picture (|x|, |y| <= 0.2 m); the
+    rest of the wall is dropped from the mesh unless ``with_wall``."""
+    picture_count = int(np.count_nonzero(scene["superpoints"] == 0))
+    wall = scene["vertices"][picture_count:]
+    inner = (np.abs(wall[:, 0]) <= 0.2) & (np.abs(wall[:, 1]) <= 0.2)
+    superpoints = scene["superpoints"].copy()
+    superpoints[picture_count:][inner] = 3
+    keep = np.ones(len(superpoints), dtype=bool)
+    if not with_wall:
+        keep[picture_count:] = inner
+    _, superpoints = np.unique(superpoints[keep], return_inverse=True)
+    return {**scene, "vertices": scene["vertices"][keep], "superpoints": superpoints}
+
+
+def test_a_superpoint_hidden_whole_keeps_its_vertices() -> None:
+    """A surface wholly behind a thin front that continues nothing seen (the underside of
+    a table top) keeps the depth test's verdict: the mask in front of it."""
+    scene = _patch_behind(_scene(), with_wall=False)
+    behind = int(scene["superpoints"].max())
+    on = _associate(scene, PARAMS)
+    assert _mask_of(on, behind, scene, PARAMS) == 1
+    assert behind in on.seen_superpoint.tolist()
+
+
+def test_a_hidden_patch_that_continues_the_seen_wall_is_associated_with_nothing() -> None:
+    """The wall patch behind the middle of a picture is coplanar with the wall seen around
+    the picture: it is seen (so completion leaves it alone) but no mask claims it."""
+    scene = _patch_behind(_scene(), with_wall=True)
+    behind = 3
+    off = _associate(scene, dataclasses.replace(PARAMS, occlusion_tolerance=0.0))
+    on = _associate(scene, PARAMS)
+    assert _mask_of(off, behind, scene, PARAMS) == 1
+    assert _mask_of(on, behind, scene, PARAMS) == 0
+    assert behind in on.seen_superpoint.tolist()
+
+
+def test_a_face_beside_a_convex_edge_is_not_hidden() -> None:
+    """A face at right angles to the nearer one (a box's side seen past its front edge)
+    is never hidden, however deep it goes: only near-parallel surfaces hide each other."""
+    front = _grid(-0.3, 0.0, -0.2, 0.2, 1.5, 0.02)
+    zs, ys = np.meshgrid(np.arange(1.5, 1.9, 0.02), np.arange(-0.2, 0.2 + 1e-9, 0.02))
+    side = np.stack([np.zeros(zs.size), ys.ravel(), zs.ravel()], axis=1)
+    vertices = np.concatenate([front, side])
+    superpoints = np.concatenate([np.zeros(len(front), np.int64), np.ones(len(side), np.int64)])
+    # the camera 1 m to the right of the box sees the front (z = 1.5) and the side (x = 0)
+    pose = np.eye(4)
+    pose[0, 3] = 1.0
+    camera = vertices - pose[:3, 3]
+    u = np.floor(camera[:, 0] * K.fx / camera[:, 2] + K.cx + 0.5).astype(int)
+    v = np.floor(camera[:, 1] * K.fy / camera[:, 2] + K.cy + 0.5).astype(int)
+    inside = (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+    depth = np.zeros((K.height, K.width), np.float32)
+    order = np.argsort(-camera[:, 2])  # nearest written last
+    for i in order[inside[order]]:
+        depth[v[i], u[i]] = camera[i, 2]
+    labels = np.where(depth > 0, 1, 0).astype(np.int32)
+    scene = {"vertices": vertices, "superpoints": superpoints, "depth": depth[None],
+             "labels": labels[None], "pose": pose[None]}
+    seen_off = _associate(scene, dataclasses.replace(PARAMS, occlusion_tolerance=0.0))
+    seen_on = _associate(scene, PARAMS)
+    assert np.array_equal(seen_off.superpoint, seen_on.superpoint)
+    assert np.array_equal(seen_off.share, seen_on.share)
+
+
+def test_the_released_preset_has_no_occlusion_and_the_parameter_is_checked() -> None:
+    assert PRESETS["released"].occlusion_tolerance == 0.0
+    assert PRESETS["paper"].occlusion_tolerance > 0.0
+    assert PRESETS["paper"].occlusion_cell_for(320) == 8
+    assert PRESETS["paper"].occlusion_cell_for(640) == 16
+    assert PRESETS["paper"].with_overrides(occlusion_cell="5").occlusion_cell_for(640) == 5
+    with pytest.raises(InputError, match="occlusion_tolerance"):
+        PRESETS["paper"].with_overrides(occlusion_tolerance="-0.01")
+    with pytest.raises(InputError, match="occlusion_cell"):
+        PRESETS["paper"].with_overrides(occlusion_cell="-1")
