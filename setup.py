@@ -4,11 +4,12 @@
 edge weights, union-find) compiled ahead of time, so that ``cdis superpoints`` runs without
 importing numba. ``cdis_toolkit._kernels`` holds the loops of the CDIS core that numba would
 otherwise compile on a first run (tracking histograms and matching, mask counting, the
-merging opportunities) and the triangle z-buffer of ``cdis render`` and the synthetic scenes,
-so that the first ``cdis demo`` or ``cdis segment`` in a fresh environment costs no
-compilation. Both are optional: where no C compiler is available the install still succeeds
-and the numpy / numba versions of the same loops are used instead (setting the environment
-variable ``CDIS_NO_EXTENSION=1`` makes ``_kernels`` unimportable, so the numba kernels run).
+superpoint footprints of the association, the merging opportunities) and the triangle
+z-buffer of ``cdis render`` and the synthetic scenes, so that the first ``cdis demo`` or
+``cdis segment`` in a fresh environment costs no compilation. Both are optional: where no C
+compiler is available the install still succeeds and the numpy / numba versions of the same
+loops are used instead (setting the environment variable ``CDIS_NO_EXTENSION=1`` makes
+``_kernels`` unimportable, so the numba kernels run).
 No fused multiply-add (``-ffp-contract=off``), so the float results equal theirs bit for bit.
 """
 

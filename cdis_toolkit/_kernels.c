@@ -14,6 +14,8 @@
  * count_masks(...)      cdis_toolkit.core.labels._count_masks
  * opportunities(..., out)  cdis_toolkit.core.merging._opportunities (writes ``out``
  *                       instead of returning it)
+ * footprints(...)       cdis_toolkit.core.association._footprints (and its _best and
+ *                       _hidden; scratch arrays allocated per call)
  * rasterize_triangles(...) cdis_toolkit.raster._rasterize_triangles (and its _project)
  *
  * Arguments are the numba kernels' arguments, in the same order. Arrays must be
@@ -22,8 +24,9 @@
  * 2^63 - 1 read as negative, i.e. "no mask"). Indices read from the data are checked where
  * the numba kernels trust them (ValueError instead of a write out of bounds); divisions by
  * zero raise ZeroDivisionError where numba's would. Where numba's behaviour is undefined
- * (a NaN image coordinate turned into an index by the tracker) the pixel is skipped. The GIL
- * is released while a loop runs, so core/chunks.py can run calls on threads.
+ * (a NaN image coordinate turned into an index by the tracker or the association) the pixel
+ * or vertex is skipped. The GIL is released while a loop runs, so core/chunks.py can run
+ * calls on threads.
  *
  * Importing the module raises ImportError when the environment variable CDIS_NO_EXTENSION
  * is set to a non-empty value other than "0": the numba kernels then run (for tests and for
@@ -87,7 +90,7 @@ static char format_kind(const char *format) {
 static const char *dtype_name(char kind, Py_ssize_t itemsize) {
     switch (kind) {
     case 'f': return itemsize == 4 ? "float32" : "float64";
-    case 'i': return itemsize == 4 ? "int32" : "int64";
+    case 'i': return itemsize == 1 ? "int8" : itemsize == 4 ? "int32" : "int64";
     case '?': return "bool";
     default: return "integer";
     }
@@ -848,6 +851,407 @@ static PyObject *opportunities(PyObject *self, PyObject *args) {
 }
 
 /* ------------------------------------------------------------------------------------------
+ * Association (core/association.py). */
+
+typedef struct {
+    const double *vertices, *centres, *radii, *planes, *world_to_camera;
+    const int64_t *first_vertex, *raw_offsets, *frames;
+    const float *depths;
+    const void *labels;
+    int code;
+    const int32_t *lut;
+    Py_ssize_t num_superpoints, num_vertices, height, width;
+    int64_t max_masks, cell, least;
+    double tolerance, occlusion, parallel, fx, fy, cx, cy;
+    int32_t *best_label, *best_count, *visible;
+    int8_t *whole;
+} FootprintJob;
+
+/* The scratch arrays of one call (association._footprints's np.empty / np.zeros). */
+typedef struct {
+    double *cell_z, *point;
+    int64_t *cell_owner, *point_cell, *point_label, *listed, *listed_first, *touched;
+    unsigned char *hidden;
+    int32_t *counts;
+} FootprintScratch;
+
+static void free_scratch(FootprintScratch *scratch) {
+    free(scratch->cell_z);
+    free(scratch->point);
+    free(scratch->cell_owner);
+    free(scratch->point_cell);
+    free(scratch->point_label);
+    free(scratch->listed);
+    free(scratch->listed_first);
+    free(scratch->touched);
+    free(scratch->hidden);
+    free(scratch->counts);
+}
+
+/* Zero-sized arrays get one element, so that NULL always means out of memory. */
+static void *allocate(int64_t count, size_t size) {
+    return malloc(size * (size_t)(count > 0 ? count : 1));
+}
+
+static int alloc_scratch(FootprintScratch *scratch, int64_t num_cells, int64_t kept,
+                         int64_t listed, int64_t masks) {
+    scratch->cell_z = (double *)allocate(num_cells, sizeof(double));
+    scratch->cell_owner = (int64_t *)allocate(num_cells, sizeof(int64_t));
+    scratch->point = (double *)allocate(3 * kept, sizeof(double));
+    scratch->point_cell = (int64_t *)allocate(kept, sizeof(int64_t));
+    scratch->point_label = (int64_t *)allocate(kept, sizeof(int64_t));
+    scratch->hidden = (unsigned char *)allocate(kept, 1);
+    scratch->listed = (int64_t *)allocate(listed, sizeof(int64_t));
+    scratch->listed_first = (int64_t *)allocate(listed + 1, sizeof(int64_t));
+    scratch->touched = (int64_t *)allocate(masks, sizeof(int64_t));
+    scratch->counts = (int32_t *)calloc((size_t)masks, sizeof(int32_t));
+    return scratch->cell_z && scratch->cell_owner && scratch->point && scratch->point_cell &&
+           scratch->point_label && scratch->hidden && scratch->listed &&
+           scratch->listed_first && scratch->touched && scratch->counts;
+}
+
+/* association._best: the winning mask of one footprint (ties to the lower id); resets
+ * ``counts``. */
+static void best_mask(int32_t *counts, const int64_t *touched, Py_ssize_t used,
+                      int32_t *best_label, int32_t *best_count) {
+    int64_t top = 0, top_label = 0;
+    for (Py_ssize_t j = 0; j < used; j++) {
+        int64_t label = touched[j];
+        if (counts[label] > top || (counts[label] == top && label < top_label)) {
+            top = counts[label];
+            top_label = label;
+        }
+        counts[label] = 0;
+    }
+    *best_count = (int32_t)top;
+    *best_label = (int32_t)top_label;
+}
+
+/* association._hidden: whether the vertex at camera-frame x, y, z of superpoint ``s`` is
+ * hidden by ``owner``, the nearest superpoint of its cell (at depth ``nearest``). */
+static inline int hidden_by(double x, double y, double z, int64_t s, int64_t owner,
+                            double nearest, const double *planes, const double *m,
+                            double occlusion, double parallel) {
+    if (owner < 0 || owner == s || !(z > nearest + occlusion)) {
+        return 0;
+    }
+    const double *o = planes + 4 * owner, *p = planes + 4 * s;
+    double nx = o[0], ny = o[1], nz = o[2], offset = o[3];
+    if (isnan(offset)) {
+        return 1;
+    }
+    if (!isnan(p[3]) && fabs(nx * p[0] + ny * p[1] + nz * p[2]) < parallel) {
+        return 0;
+    }
+    double ncx = m[0] * nx + m[1] * ny + m[2] * nz;
+    double ncy = m[4] * nx + m[5] * ny + m[6] * nz;
+    double ncz = m[8] * nx + m[9] * ny + m[10] * nz;
+    double along = ncx * x + ncy * y + ncz * z;
+    if (along == 0.0) {
+        return 0;
+    }
+    double scale = (offset + ncx * m[3] + ncy * m[7] + ncz * m[11]) / along;
+    return scale > 0.0 && scale * z < z - occlusion;
+}
+
+static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_t last,
+                            const FootprintScratch *scratch) {
+    const Py_ssize_t height = job->height, width = job->width, S = job->num_superpoints;
+    const double fx = job->fx, fy = job->fy, cx = job->cx, cy = job->cy;
+    const double tolerance = job->tolerance, occlusion = job->occlusion;
+    const int64_t cell = job->cell, max_masks = job->max_masks;
+    const int occluding = occlusion > 0.0;
+    /* frustum side planes through the camera centre (pixel centres -0.5 .. size - 0.5);
+     * numba's x ** 2 is x * x */
+    double sl = sqrt(fx * fx + (cx + 0.5) * (cx + 0.5));
+    double sr = sqrt(fx * fx + ((double)width - 0.5 - cx) * ((double)width - 0.5 - cx));
+    double st = sqrt(fy * fy + (cy + 0.5) * (cy + 0.5));
+    double sb = sqrt(fy * fy + ((double)height - 0.5 - cy) * ((double)height - 0.5 - cy));
+    double nl0 = fx / sl, nl2 = (cx + 0.5) / sl;
+    double nr0 = -fx / sr, nr2 = ((double)width - 0.5 - cx) / sr;
+    double nt1 = fy / st, nt2 = (cy + 0.5) / st;
+    double nb1 = -fy / sb, nb2 = ((double)height - 0.5 - cy) / sb;
+    const int64_t cells_x = occluding ? (width + cell - 1) / cell : 0;
+    const int64_t num_cells = occluding ? cells_x * ((height + cell - 1) / cell) : 0;
+    double *cell_z = scratch->cell_z, *point = scratch->point;
+    int64_t *cell_owner = scratch->cell_owner, *point_cell = scratch->point_cell;
+    int64_t *point_label = scratch->point_label, *listed = scratch->listed;
+    int64_t *listed_first = scratch->listed_first, *touched = scratch->touched;
+    unsigned char *hidden = scratch->hidden;
+    int32_t *counts = scratch->counts;
+    /* locals, not job->: the scratch writes could alias the job's arrays for the compiler */
+    const double *vertices = job->vertices, *centres = job->centres, *radii = job->radii;
+    const int64_t *first_vertex = job->first_vertex;
+    const void *labels = job->labels;
+    const int code = job->code;
+    const int32_t *lut = job->lut;
+    for (Py_ssize_t b = first; b < last; b++) {
+        int64_t t = job->frames[b];
+        const double *m = job->world_to_camera + 16 * t;
+        int64_t raw0 = job->raw_offsets[t], raw_n = job->raw_offsets[t + 1] - raw0;
+        const float *depth = job->depths + t * height * width;
+        Py_ssize_t labels_t = t * height * width;
+        for (int64_t c = 0; c < num_cells; c++) {
+            cell_z[c] = INFINITY;
+            cell_owner[c] = -1;
+        }
+        int64_t stored = 0, num_listed = 0;
+        for (Py_ssize_t s = 0; s < S; s++) {
+            /* cull superpoints whose bounding sphere lies outside the view frustum */
+            const double *g = centres + 3 * s;
+            double gx = g[0], gy = g[1], gz = g[2];
+            double qx = m[0] * gx + m[1] * gy + m[2] * gz + m[3];
+            double qy = m[4] * gx + m[5] * gy + m[6] * gz + m[7];
+            double qz = m[8] * gx + m[9] * gy + m[10] * gz + m[11];
+            double r = radii[s];
+            if (qz <= -r || nl0 * qx + nl2 * qz < -r || nr0 * qx + nr2 * qz < -r ||
+                nt1 * qy + nt2 * qz < -r || nb1 * qy + nb2 * qz < -r) {
+                continue;
+            }
+            int64_t seen = 0;
+            Py_ssize_t used = 0;
+            if (occluding) {
+                listed[num_listed] = s;
+                listed_first[num_listed] = stored;
+                num_listed++;
+            }
+            const int64_t vertex_end = first_vertex[s + 1];
+            for (int64_t i = first_vertex[s]; i < vertex_end; i++) {
+                const double *w = vertices + 3 * i;
+                double vx = w[0], vy = w[1], vz = w[2];
+                double z = m[8] * vx + m[9] * vy + m[10] * vz + m[11];
+                if (!(z > 0.0)) {
+                    continue;
+                }
+                double x = m[0] * vx + m[1] * vy + m[2] * vz + m[3];
+                double u = floor(x * fx / z + cx + 0.5);
+                if (!(u >= 0) || u >= (double)width) { /* NaN: skipped */
+                    continue;
+                }
+                double y = m[4] * vx + m[5] * vy + m[6] * vz + m[7];
+                double v = floor(y * fy / z + cy + 0.5);
+                if (!(v >= 0) || v >= (double)height) {
+                    continue;
+                }
+                Py_ssize_t iu = (Py_ssize_t)u, iv = (Py_ssize_t)v;
+                float d = depth[iv * width + iu];
+                if (!(d > 0.0) || fabs(z - d) > tolerance) {
+                    continue;
+                }
+                seen++;
+                int64_t raw = label_at(labels, code, labels_t + iv * width + iu);
+                int64_t label = 0 < raw && raw < raw_n ? lut[raw0 + raw] : 0;
+                if (occluding) {
+                    /* first pass: remember the vertex, keep the nearest superpoint per cell */
+                    int64_t c = (iv / cell) * cells_x + iu / cell;
+                    point[3 * stored] = x;
+                    point[3 * stored + 1] = y;
+                    point[3 * stored + 2] = z;
+                    point_cell[stored] = c;
+                    point_label[stored] = label;
+                    stored++;
+                    if (z < cell_z[c]) {
+                        cell_z[c] = z;
+                        cell_owner[c] = s;
+                    }
+                    continue;
+                }
+                if (label == 0) {
+                    continue;
+                }
+                if (label < 0 || label > max_masks) {
+                    return BAD_LABEL;
+                }
+                if (counts[label] == 0) {
+                    touched[used++] = label;
+                }
+                counts[label] += 1;
+            }
+            if (occluding) {
+                continue;
+            }
+            job->visible[b * S + s] = (int32_t)seen;
+            best_mask(counts, touched, used, job->best_label + b * S + s,
+                      job->best_count + b * S + s);
+        }
+        if (!occluding) {
+            continue;
+        }
+        listed_first[num_listed] = stored;
+        for (int64_t j = 0; j < num_listed; j++) {
+            /* second pass: count the vertices that no other superpoint hides */
+            int64_t s = listed[j], seen = 0, unhidden = 0;
+            int64_t low = listed_first[j], high = listed_first[j + 1];
+            Py_ssize_t used = 0;
+            for (int64_t k = low; k < high; k++) {
+                int64_t c = point_cell[k];
+                hidden[k] = (unsigned char)hidden_by(
+                    point[3 * k], point[3 * k + 1], point[3 * k + 2], s, cell_owner[c],
+                    cell_z[c], job->planes, m, occlusion, job->parallel);
+                unhidden += !hidden[k];
+            }
+            int behind = unhidden < job->least && job->least <= high - low;
+            job->whole[b * S + s] = (int8_t)behind;
+            for (int64_t k = low; k < high; k++) {
+                if (hidden[k] && !behind) {
+                    continue;
+                }
+                seen++;
+                int64_t label = point_label[k];
+                if (label == 0) {
+                    continue;
+                }
+                if (label < 0 || label > max_masks) {
+                    return BAD_LABEL;
+                }
+                if (counts[label] == 0) {
+                    touched[used++] = label;
+                }
+                counts[label] += 1;
+            }
+            job->visible[b * S + s] = (int32_t)seen;
+            best_mask(counts, touched, used, job->best_label + b * S + s,
+                      job->best_count + b * S + s);
+        }
+    }
+    return OK;
+}
+
+static int output_shape(Py_buffer *const *outputs, Py_ssize_t rows, Py_ssize_t columns) {
+    for (int i = 0; i < 4; i++) {
+        if (outputs[i]->shape[0] != rows || outputs[i]->shape[1] != columns) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static PyObject *footprints(PyObject *self, PyObject *args) {
+    PyObject *o_vertices, *o_first_vertex, *o_centres, *o_radii, *o_planes, *o_depths;
+    PyObject *o_labels, *o_lut, *o_raw, *o_w2c, *o_frames, *o_label, *o_count, *o_visible;
+    PyObject *o_whole;
+    long long max_masks, cell, least, first, last;
+    FootprintJob job;
+    Held held = {.count = 0, .function = "footprints"};
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOLOOddLLdddddLLOOOO:footprints", &o_vertices,
+                          &o_first_vertex, &o_centres, &o_radii, &o_planes, &o_depths,
+                          &o_labels, &o_lut, &o_raw, &max_masks, &o_w2c, &o_frames,
+                          &job.tolerance, &job.occlusion, &cell, &least, &job.parallel,
+                          &job.fx, &job.fy, &job.cx, &job.cy, &first, &last, &o_label,
+                          &o_count, &o_visible, &o_whole)) {
+        return NULL;
+    }
+    Py_buffer *vertices = array_arg(&held, o_vertices, "vertices", 'f', 8, 2, 0);
+    Py_buffer *first_vertex =
+        vertices ? array_arg(&held, o_first_vertex, "first_vertex", 'i', 8, 1, 0) : NULL;
+    Py_buffer *centres =
+        first_vertex ? array_arg(&held, o_centres, "centres", 'f', 8, 2, 0) : NULL;
+    Py_buffer *radii = centres ? array_arg(&held, o_radii, "radii", 'f', 8, 1, 0) : NULL;
+    Py_buffer *planes = radii ? array_arg(&held, o_planes, "planes", 'f', 8, 2, 0) : NULL;
+    Py_buffer *depths = planes ? array_arg(&held, o_depths, "depths", 'f', 4, 3, 0) : NULL;
+    Py_buffer *labels = depths ? array_arg(&held, o_labels, "labels", 'I', 0, 3, 0) : NULL;
+    Py_buffer *lut = labels ? array_arg(&held, o_lut, "lut", 'i', 4, 1, 0) : NULL;
+    Py_buffer *raw = lut ? array_arg(&held, o_raw, "raw_offsets", 'i', 8, 1, 0) : NULL;
+    Py_buffer *w2c = raw ? array_arg(&held, o_w2c, "world_to_camera", 'f', 8, 3, 0) : NULL;
+    Py_buffer *frames = w2c ? array_arg(&held, o_frames, "frames", 'i', 8, 1, 0) : NULL;
+    Py_buffer *outputs[4];
+    outputs[0] = frames ? array_arg(&held, o_label, "best_label", 'i', 4, 2, 1) : NULL;
+    outputs[1] = outputs[0] ? array_arg(&held, o_count, "best_count", 'i', 4, 2, 1) : NULL;
+    outputs[2] = outputs[1] ? array_arg(&held, o_visible, "visible", 'i', 4, 2, 1) : NULL;
+    outputs[3] = outputs[2] ? array_arg(&held, o_whole, "whole", 'i', 1, 2, 1) : NULL;
+    if (outputs[3] == NULL) {
+        release_all(&held);
+        return NULL;
+    }
+    Py_ssize_t num_frames = depths->shape[0], batch = length(frames);
+    Py_ssize_t num_superpoints = length(first_vertex) - 1;
+    const int64_t *fv = (const int64_t *)first_vertex->buf, *ro = (const int64_t *)raw->buf;
+    const int64_t *fr = (const int64_t *)frames->buf;
+    int occluding = job.occlusion > 0.0;
+    int ok = 1;
+    if (vertices->shape[1] != 3 || num_superpoints < 0 ||
+        !indptr_ok(fv, num_superpoints, vertices->shape[0])) {
+        ok = fail(&held, "vertices must be Nx3 and first_vertex the S+1 offsets of its groups");
+    } else if (centres->shape[0] != num_superpoints || centres->shape[1] != 3 ||
+               length(radii) != num_superpoints) {
+        ok = fail(&held, "centres / radii must have one row per superpoint (Sx3, S)");
+    } else if (planes->shape[1] != 4 || (occluding && planes->shape[0] < num_superpoints)) {
+        ok = fail(&held, "planes must be Sx4 (or 0x4 without occlusion)");
+    } else if (memcmp(labels->shape, depths->shape, 3 * sizeof(Py_ssize_t)) != 0) {
+        ok = fail(&held, "labels and depths differ in shape");
+    } else if (w2c->shape[1] != 4 || w2c->shape[2] != 4) {
+        ok = fail(&held, "world_to_camera must be Tx4x4");
+    } else if (!output_shape(outputs, batch, num_superpoints)) {
+        ok = fail(&held, "best_label / best_count / visible / whole must be len(frames) x S");
+    } else if (first < 0 || last < first || last > batch) {
+        ok = fail(&held, "first..last is not a range of the frames");
+    } else if (max_masks < 0) {
+        ok = fail(&held, "max_masks must not be negative");
+    } else if (cell == 0) {
+        release_all(&held);
+        PyErr_SetString(PyExc_ZeroDivisionError, "integer division or modulo by zero");
+        return NULL;
+    } else if (occluding && cell < 0) {
+        ok = fail(&held, "cell must be at least 1 pixel");
+    }
+    for (Py_ssize_t b = (Py_ssize_t)first; ok && b < (Py_ssize_t)last; b++) {
+        int64_t t = fr[b];
+        if (t < 0 || t >= num_frames || t >= w2c->shape[0] || t + 1 >= length(raw)) {
+            ok = fail(&held, "a frame index of frames is out of range");
+        } else if (!frame_ranges_ok(ro, t, t + 1, length(lut))) {
+            ok = fail(&held, "raw_offsets are not ranges of the lut");
+        }
+    }
+    if (!ok) {
+        release_all(&held);
+        return NULL;
+    }
+    job.vertices = (const double *)vertices->buf;
+    job.first_vertex = fv;
+    job.centres = (const double *)centres->buf;
+    job.radii = (const double *)radii->buf;
+    job.planes = (const double *)planes->buf;
+    job.depths = (const float *)depths->buf;
+    job.labels = labels->buf;
+    job.code = label_code(labels);
+    job.lut = (const int32_t *)lut->buf;
+    job.raw_offsets = ro;
+    job.world_to_camera = (const double *)w2c->buf;
+    job.frames = fr;
+    job.num_superpoints = num_superpoints;
+    job.num_vertices = vertices->shape[0];
+    job.height = depths->shape[1];
+    job.width = depths->shape[2];
+    job.max_masks = max_masks;
+    job.cell = cell;
+    job.least = least;
+    job.best_label = (int32_t *)outputs[0]->buf;
+    job.best_count = (int32_t *)outputs[1]->buf;
+    job.visible = (int32_t *)outputs[2]->buf;
+    job.whole = (int8_t *)outputs[3]->buf;
+    int64_t num_cells = 0;
+    if (occluding) {
+        num_cells = ((job.width + cell - 1) / cell) * ((job.height + cell - 1) / cell);
+    }
+    FootprintScratch scratch;
+    int allocated = alloc_scratch(&scratch, num_cells, occluding ? job.num_vertices : 0,
+                                  occluding ? num_superpoints : 0, max_masks + 1);
+    int status = OK;
+    if (allocated) {
+        Py_BEGIN_ALLOW_THREADS
+        status = footprint_frames(&job, (Py_ssize_t)first, (Py_ssize_t)last, &scratch);
+        Py_END_ALLOW_THREADS
+    }
+    free_scratch(&scratch);
+    if (!allocated) {
+        release_all(&held);
+        return PyErr_NoMemory();
+    }
+    return finish(&held, status, "a lut entry is not a compact id of its frame");
+}
+
+/* ------------------------------------------------------------------------------------------
  * The triangle z-buffer (raster.py). */
 
 /* int(x) of a float as numba compiles it on x86-64 (cvttsd2si): truncation, and the
@@ -1049,6 +1453,11 @@ static PyMethodDef methods[] = {
     {"opportunities", opportunities, METH_VARARGS,
      "opportunities(c_indptr, c_indices, p_indptr, p_indices, s_indptr, s_indices, "
      "num_superpoints, out): cdis_toolkit.core.merging._opportunities into out."},
+    {"footprints", footprints, METH_VARARGS,
+     "footprints(vertices, first_vertex, centres, radii, planes, depths, labels, lut, "
+     "raw_offsets, max_masks, world_to_camera, frames, tolerance, occlusion, cell, least, "
+     "parallel, fx, fy, cx, cy, first, last, best_label, best_count, visible, whole): "
+     "cdis_toolkit.core.association._footprints."},
     {"rasterize_triangles", rasterize_triangles, METH_VARARGS,
      "rasterize_triangles(points, faces, draw, fx, fy, cx, cy, near, tolerance, min_area, "
      "depth, face, weights): cdis_toolkit.raster.rasterize_triangles."},

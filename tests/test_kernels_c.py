@@ -1,7 +1,7 @@
 """The C twins of cdis_toolkit._kernels give exactly the numba kernels' outputs.
 
 Every twin runs on random inputs (several sizes, ties, zero and NaN depths, labels beyond
-the lookup tables, empty inputs) next to its numba kernel, and the outputs must be equal
+the lookup tables, NaN planes, occlusion on and off, empty inputs) next to its numba kernel, and the outputs must be equal
 byte for byte; bad arrays must raise a clear error, never crash; the whole core must give
 the same result with the extension and without it. Skipped where the extension was not
 built (no C compiler at install time, or ``CDIS_NO_EXTENSION=1``).
@@ -19,7 +19,7 @@ import pytest
 import scipy.sparse as sp
 
 from cdis_toolkit import raster
-from cdis_toolkit.core import CdisParams, merging, segment_scene, tracking
+from cdis_toolkit.core import CdisParams, association, merging, segment_scene, tracking
 from cdis_toolkit.core import labels as labels_module
 from cdis_toolkit.core.labels import _grid_max, index_labels
 from cdis_toolkit.core.tracking import frame_pairs
@@ -229,6 +229,194 @@ def test_opportunities_equal_numba(tracks: int, frames: int, superpoints: int,
 
 
 # --------------------------------------------------------------------------------------------
+# Association
+
+
+def _patches(rng: np.random.Generator, superpoints: int, nan_planes: bool
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Small square patches (most facing the camera at 1-3 m, some tilted, some rough, some
+    out of view, a few layered 1-3 cm in front of others) and their superpoint ids."""
+    points, ids = [], []
+    for s in range(superpoints):
+        count = int(rng.integers(1, 30))
+        centre = np.array([rng.uniform(-1.5, 1.5), rng.uniform(-1.1, 1.1), rng.uniform(1, 3)])
+        if s % 7 == 3 and s > 0:  # layered just in front of the previous patch
+            centre = points[-1].mean(axis=0) - [0.0, 0.0, rng.uniform(0.01, 0.03)]
+        if s % 11 == 5:
+            centre[0] += 6.0  # outside the frustum: culled
+        normal = np.array([0.0, 0.0, 1.0]) + rng.normal(0.0, 0.6 if s % 5 == 0 else 0.05, 3)
+        normal /= np.linalg.norm(normal)
+        a = np.cross(normal, [1.0, 0.0, 0.0])
+        a /= np.linalg.norm(a)
+        c = np.cross(normal, a)
+        size = rng.uniform(0.05, 0.3)
+        offsets = rng.uniform(-size, size, (count, 2))
+        patch = centre + offsets[:, :1] * a + offsets[:, 1:] * c
+        if nan_planes and s % 4 == 1:
+            patch += rng.normal(0.0, 0.05, patch.shape)  # rough: a NaN plane
+        points.append(patch)
+        ids.append(np.full(count, s, dtype=np.int64))
+    if not points:
+        return np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
+    return np.concatenate(points), np.concatenate(ids)
+
+
+def _sensor_depths(vertices: np.ndarray, world_to_camera: np.ndarray, height: int,
+                   width: int, fx: float, cx: float, rng: np.random.Generator) -> np.ndarray:
+    """The nearest vertex depth per pixel (a little noise), with holes (0) and NaN."""
+    depths = np.full((len(world_to_camera), height, width), np.inf)
+    finite = np.isfinite(vertices).all(axis=1)
+    for t, m in enumerate(world_to_camera):
+        q = vertices[finite] @ m[:3, :3].T + m[:3, 3]
+        front = q[:, 2] > 0
+        u = np.floor(q[front, 0] * fx / q[front, 2] + cx + 0.5)
+        v = np.floor(q[front, 1] * fx / q[front, 2] + cx * height / width + 0.5)
+        inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
+        np.minimum.at(depths[t], (v[inside].astype(int), u[inside].astype(int)),
+                      q[front, 2][inside])
+    depths[~np.isfinite(depths)] = rng.uniform(1.0, 3.0, (~np.isfinite(depths)).sum())
+    depths += rng.normal(0.0, 0.005, depths.shape)
+    depths[rng.random(depths.shape) < 0.05] = 0.0
+    depths[rng.random(depths.shape) < 0.03] = np.nan
+    return depths.astype(np.float32)
+
+
+def _footprint_args(rng: np.random.Generator, frames: int, height: int, width: int,
+                    superpoints: int, nan_planes: bool, dtype: type) -> dict:
+    """The arguments of association._footprints for a random scene, as associate_superpoints
+    builds them."""
+    vertices, ids = _patches(rng, superpoints, nan_planes)
+    grouped, first, centres, radii = association._superpoint_spheres(vertices, ids, superpoints)
+    planes = association._superpoint_planes(grouped, first, centres, association._FLATNESS)
+    if nan_planes and len(grouped) > 3:
+        grouped[2, 1] = np.nan  # a NaN vertex: never in front of the camera
+    world_to_camera = np.ascontiguousarray(np.linalg.inv(_poses(rng, frames)))
+    fx, cx = width * 0.8, width / 2 - 0.5
+    depths = _sensor_depths(vertices, world_to_camera, height, width, fx, cx, rng)
+    _, labels = _frames(rng, frames, height, width, dtype)
+    frame_labels = index_labels(labels, CdisParams(pixel_stride=1, min_mask_pixels=1))
+    return {"grouped": grouped, "first": first, "centres": centres, "radii": radii,
+            "planes": planes, "depths": depths, "labels": labels, "lut": frame_labels.lut,
+            "raw_offsets": frame_labels.raw_offsets,
+            "max_masks": int(frame_labels.counts.max()) if frames else 0,
+            "world_to_camera": world_to_camera, "fx": fx, "fy": fx, "cx": cx,
+            "cy": height / 2 - 0.5}
+
+
+def _run_footprints(kernel, args: dict, frames: np.ndarray, tolerance: float,
+                    occlusion: float, cell: int, least: int, ranges) -> list[np.ndarray]:
+    """best_label, best_count, visible, whole (filled with -7 where nothing is written)."""
+    shape = (len(frames), len(args["first"]) - 1)
+    out = [np.full(shape, -7, dtype=np.int32) for _ in range(3)]
+    out.append(np.full(shape, -7, dtype=np.int8))
+    planes = args["planes"] if occlusion > 0 else np.zeros((0, 4))
+    for first, last in ranges:
+        kernel(args["grouped"], args["first"], args["centres"], args["radii"], planes,
+               args["depths"], args["labels"], args["lut"], args["raw_offsets"],
+               args["max_masks"], args["world_to_camera"], frames, tolerance, occlusion, cell,
+               least, association._PARALLEL, args["fx"], args["fy"], args["cx"], args["cy"],
+               first, last, *out)
+    return out
+
+
+@pytest.mark.parametrize(("frames", "height", "width", "superpoints", "cell", "occlusion",
+                          "tolerance", "least", "dtype"), [
+    (4, 30, 40, 60, 3, 0.005, 0.05, 3, np.int32),
+    (4, 30, 40, 60, 3, 0.0, 0.05, 3, np.int32),
+    (3, 24, 32, 45, 1, 0.01, 10.0, 2, np.uint16),
+    (5, 31, 37, 80, 8, 0.003, 0.05, 1, np.int64),
+    (2, 20, 20, 30, 40, 0.02, 0.1, 5, np.int32),
+    (3, 0, 8, 10, 2, 0.005, 0.05, 3, np.int32),
+    (3, 12, 16, 0, 2, 0.005, 0.05, 3, np.int32),
+    (0, 12, 16, 10, 2, 0.005, 0.05, 3, np.int32),
+])
+@pytest.mark.parametrize("nan_planes", [False, True])
+def test_footprints_equal_numba(frames: int, height: int, width: int, superpoints: int,
+                                cell: int, occlusion: float, tolerance: float, least: int,
+                                dtype: type, nan_planes: bool) -> None:
+    rng = np.random.default_rng(frames * 1000 + width + superpoints + nan_planes)
+    args = _footprint_args(rng, frames, height, width, superpoints, nan_planes, dtype)
+    batch = np.array([t for t in (2, 0, 1, 3, 4) if t < frames], dtype=np.int64)
+    ranges = ((0, len(batch) // 2), (len(batch) // 2, len(batch)))  # as for_chunks makes them
+    results = [_run_footprints(kernel, args, batch, tolerance, occlusion, cell, least, ranges)
+               for kernel in (association._footprints, kernels.footprints)]
+    for a, b in zip(*results, strict=True):
+        _same(a, b)
+    if height and superpoints and frames:
+        visible, whole = results[1][2], results[1][3]
+        assert (visible > 0).any() and (results[1][0] > 0).any()
+        assert (visible == -7).any()  # culled superpoints are left alone
+        # hidden (nearly) whole somewhere with the occlusion; never written without it
+        assert (whole == 1).any() if occlusion > 0 else (whole == -7).all()
+
+
+def test_footprints_occlusion_hides_and_ties_go_to_the_lower_mask() -> None:
+    # superpoint 0: four vertices on a wall at 2 m, two on mask 2 then two on mask 1 (a tie);
+    # superpoint 1: a rough patch 0.5 m in front of the wall's right half hides its vertices
+    wall = np.array([[-0.1, 0.0, 2.0], [-0.05, 0.0, 2.0], [0.05, 0.0, 2.0], [0.1, 0.0, 2.0]])
+    front = np.array([[0.05, 0.0, 1.5], [0.1, 0.0, 1.5], [0.075, 0.01, 1.52]])
+    grouped = np.concatenate([wall, front])
+    first = np.array([0, 4, 7], dtype=np.int64)
+    centres = np.array([grouped[:4].mean(0), grouped[4:].mean(0)])
+    radii = np.ones(2)
+    planes = np.array([[0.0, 0.0, 1.0, 2.0], [np.nan] * 4])
+    depths = np.full((1, 9, 9), 2.0, dtype=np.float32)
+    depths[0, :, 5:] = 1.5  # the sensor sees the front patch on the right (10 cm tolerance)
+    labels = np.zeros((1, 9, 9), dtype=np.int32)
+    labels[0, :, :4] = 2
+    labels[0, :, 4:] = 1
+    lut = np.array([0, 1, 2], dtype=np.int32)
+    raw_offsets = np.array([0, 3], dtype=np.int64)
+    frames = np.zeros(1, dtype=np.int64)
+    results = []
+    for occlusion in (0.0, 0.01):
+        for kernel in (association._footprints, kernels.footprints):
+            out = [np.zeros((1, 2), dtype=np.int32) for _ in range(3)]
+            out.append(np.zeros((1, 2), dtype=np.int8))
+            kernel(grouped, first, centres, radii, planes, depths, labels, lut, raw_offsets,
+                   2, np.eye(4)[None], frames, 10.0, occlusion, 4, 1, association._PARALLEL,
+                   40.0, 40.0, 4.0, 4.0, 0, 1, *out)
+            results.append(out)
+    for a, b in zip(results[0], results[1], strict=True):
+        _same(a, b)
+    for a, b in zip(results[2], results[3], strict=True):
+        _same(a, b)
+    # without occlusion: 2 vs 2 on the wall, the tie goes to mask 1
+    assert results[1][0][0, 0] == 1 and results[1][1][0, 0] == 2 and results[1][2][0, 0] == 4
+    # with occlusion (4-pixel cells: the front patch is the nearest in the cell of columns
+    # 4..7), the wall keeps its two vertices on mask 2; the patch is not hidden by itself
+    assert results[3][2][0, 0] == 2 and results[3][0][0, 0] == 2 and results[3][3][0, 0] == 0
+    assert results[3][2][0, 1] == 3 and results[3][3][0, 1] == 0
+
+
+def test_footprints_bad_arguments_raise() -> None:
+    rng = np.random.default_rng(3)
+    args = _footprint_args(rng, 2, 10, 12, 6, False, np.int32)
+    frames = np.arange(2, dtype=np.int64)
+    run = _run_footprints
+    with pytest.raises(ZeroDivisionError):
+        run(kernels.footprints, args, frames, 0.05, 0.0, 0, 3, ((0, 2),))
+    with pytest.raises(ZeroDivisionError):
+        run(association._footprints, args, frames, 0.05, 0.0, 0, 3, ((0, 2),))
+    with pytest.raises(ValueError, match="frame index"):
+        run(kernels.footprints, args, np.array([0, 2]), 0.05, 0.005, 2, 3, ((0, 2),))
+    with pytest.raises(ValueError, match="first..last"):
+        run(kernels.footprints, args, frames, 0.05, 0.005, 2, 3, ((0, 3),))
+    bad = dict(args, lut=np.full_like(args["lut"], args["max_masks"] + 1))
+    with pytest.raises(ValueError, match="lut entry"):
+        run(kernels.footprints, bad, frames, 10.0, 0.0, 2, 1, ((0, 2),))
+    with pytest.raises(TypeError, match="depths must be a float32 array"):
+        run(kernels.footprints, dict(args, depths=args["depths"].astype(np.float64)), frames,
+            0.05, 0.0, 2, 3, ((0, 2),))
+    with pytest.raises(ValueError, match="planes"):
+        run(kernels.footprints, dict(args, planes=np.zeros((0, 4))), frames, 0.05, 0.005, 2,
+            3, ((0, 2),))
+    with pytest.raises(ValueError, match="C-contiguous"):
+        run(kernels.footprints, dict(args, labels=np.asfortranarray(args["labels"])), frames,
+            0.05, 0.0, 2, 3, ((0, 2),))
+
+
+# --------------------------------------------------------------------------------------------
 # Raster
 
 
@@ -385,21 +573,24 @@ class _Spy:
         return getattr(kernels, name)
 
 
-def test_segment_scene_is_identical_without_the_extension(monkeypatch) -> None:
+@pytest.mark.parametrize("occlusion", [0.005, 0.0])
+def test_segment_scene_is_identical_without_the_extension(monkeypatch, occlusion: float
+                                                          ) -> None:
     scene = rendered_scene(frames=6)
     params = CdisParams(pixel_stride=2, min_mask_pixels=10, min_match_pixels=4,
-                        min_instance_vertices=10)
+                        min_instance_vertices=10, occlusion_tolerance=occlusion)
 
     def run():
         return segment_scene(scene["depths"], scene["poses"], K, scene["labels"],
                              scene["vertices"], scene["superpoints"], params)
 
     spy = _Spy()
-    for module in (tracking, labels_module, merging):
+    for module in (tracking, labels_module, merging, association):
         monkeypatch.setattr(module, "_compiled", spy)
     with_c = run()
-    assert spy.used == {"histograms", "match", "new_tracks", "count_masks", "opportunities"}
-    for module in (tracking, labels_module, merging):
+    assert spy.used == {"histograms", "match", "new_tracks", "count_masks", "opportunities",
+                        "footprints"}
+    for module in (tracking, labels_module, merging, association):
         monkeypatch.setattr(module, "_compiled", None)
     without = run()
     _same(with_c.instance_ids, without.instance_ids)

@@ -32,7 +32,8 @@ One numba pass over frames x vertices does projection, depth test and the footpr
 superpoint by superpoint (with the occlusion, a second pass over the recorded vertices of
 the frame), skipping superpoints whose bounding sphere lies outside the view frustum;
 ranges of frames run on threads (:mod:`~cdis_toolkit.core.chunks`), each writing only its
-own rows, so the result does not depend on the thread count.
+own rows, so the result does not depend on the thread count. Its C twin
+(``cdis_toolkit._kernels.footprints``, identical results) runs instead where it was built.
 """
 
 from __future__ import annotations
@@ -46,9 +47,12 @@ from cdis_toolkit.core.chunks import for_chunks
 from cdis_toolkit.core.completion import touching_superpoints
 from cdis_toolkit.core.labels import FrameLabels
 from cdis_toolkit.core.params import CdisParams
+from cdis_toolkit.native import extension
 from cdis_toolkit.scene import Intrinsics
 
 __all__ = ["Associations", "associate_superpoints"]
+
+_compiled = extension("_kernels")  # the C twins (cdis_toolkit/_kernels.c), or None
 
 _BATCH_CELLS = 1 << 22
 """Frames are processed in batches of at most this many (frame, superpoint) cells."""
@@ -322,6 +326,11 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
     planes = (_superpoint_planes(grouped, first, centres, _FLATNESS) if occlusion > 0
               else np.zeros((0, 4)))
     least = max(1, params.min_visible_vertices)
+    native = (_compiled is not None and grouped.dtype == np.float64
+              and world_to_camera.dtype == np.float64 and depths.dtype == np.float32
+              and labels.dtype.kind in "iu" and depths.flags.c_contiguous
+              and labels.flags.c_contiguous)  # other layouts: numba compiles them
+    kernel = _compiled.footprints if native else _footprints
     opened = np.zeros(num_superpoints, dtype=bool)  # seen with a footprint of its own
     pieces: list[tuple[np.ndarray, ...]] = []
     seen_pieces: list[tuple[np.ndarray, np.ndarray]] = []
@@ -334,12 +343,12 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
         def batch_rows(a: int, b: int, frames: np.ndarray = frames, label: np.ndarray = label,
                        count: np.ndarray = count, visible: np.ndarray = visible,
                        whole: np.ndarray = whole) -> None:
-            _footprints(grouped, first, centres, radii, planes, depths, labels,
-                        frame_labels.lut, frame_labels.raw_offsets, max_masks, world_to_camera,
-                        frames, float(params.visibility_tolerance), occlusion, cell,
-                        least, _PARALLEL,
-                        intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, a, b,
-                        label, count, visible, whole)
+            kernel(grouped, first, centres, radii, planes, depths, labels,
+                   frame_labels.lut, frame_labels.raw_offsets, max_masks, world_to_camera,
+                   frames, float(params.visibility_tolerance), occlusion, cell,
+                   least, _PARALLEL,
+                   intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, a, b,
+                   label, count, visible, whole)
 
         for_chunks(len(frames), batch_rows)
         opened |= ((visible >= least) & (whole == 0)).any(axis=0)
