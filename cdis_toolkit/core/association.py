@@ -180,12 +180,7 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
                         cell_z[c] = z
                         cell_owner[c] = s
                     continue
-                if label == 0:
-                    continue
-                if counts[label] == 0:
-                    touched[used] = label
-                    used += 1
-                counts[label] += 1
+                used = _tally(counts, touched, used, label)
             if occluding:
                 continue
             visible[b, s] = seen
@@ -213,15 +208,22 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
                 if hidden[k] and not behind:
                     continue
                 seen += 1
-                label = point_label[k]
-                if label == 0:
-                    continue
-                if counts[label] == 0:
-                    touched[used] = label
-                    used += 1
-                counts[label] += 1
+                used = _tally(counts, touched, used, point_label[k])
             visible[b, s] = seen
             _best(counts, touched, used, b, s, best_label, best_count)
+
+
+@numba.njit(cache=True, nogil=True)
+def _tally(counts: np.ndarray, touched: np.ndarray, used: int,
+           label: int) -> int:  # pragma: no cover - numba
+    """Count one footprint vertex for mask ``label`` (0: none); returns how many masks of the
+    footprint ``touched`` lists now."""
+    if label != 0:
+        if counts[label] == 0:
+            touched[used] = label
+            used += 1
+        counts[label] += 1
+    return used
 
 
 @numba.njit(cache=True, nogil=True)
