@@ -15,31 +15,50 @@ Modules: ``dataset`` (discovery), ``signature`` (input digests), ``markers`` (do
 
 from __future__ import annotations
 
-from cdis_toolkit.batch.dataset import DatasetScene, discover_dataset, is_dataset, is_scene
-from cdis_toolkit.batch.executors import (
-    DaskExecutor,
-    Executor,
-    InProcessExecutor,
-    ProcessPoolExecutor,
-    available_cores,
-    make_executor,
-)
-from cdis_toolkit.batch.jobs import (
-    ConvertJob,
-    JobResult,
-    MaskJob,
-    SceneJob,
-    SegmentJob,
-    execute,
-)
-from cdis_toolkit.batch.plans import convert_plan, masks_plan, segment_plan
-from cdis_toolkit.batch.runner import (
-    BATCH_FILE,
-    FAILURES_FILE,
-    BatchPlan,
-    BatchSummary,
-    run_batch,
-)
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from cdis_toolkit.batch.dataset import (
+        DatasetScene,
+        discover_dataset,
+        is_dataset,
+        is_scene,
+    )
+    from cdis_toolkit.batch.executors import (
+        DaskExecutor,
+        Executor,
+        InProcessExecutor,
+        ProcessPoolExecutor,
+        available_cores,
+        make_executor,
+    )
+    from cdis_toolkit.batch.jobs import (
+        ConvertJob,
+        JobResult,
+        MaskJob,
+        SceneJob,
+        SegmentJob,
+        execute,
+    )
+    from cdis_toolkit.batch.plans import convert_plan, masks_plan, segment_plan
+    from cdis_toolkit.batch.runner import (
+        BATCH_FILE,
+        FAILURES_FILE,
+        BatchPlan,
+        BatchSummary,
+        run_batch,
+    )
+
+_HOMES = {
+    "dataset": ["DatasetScene", "discover_dataset", "is_dataset", "is_scene"],
+    "executors": ["DaskExecutor", "Executor", "InProcessExecutor", "ProcessPoolExecutor",
+                  "available_cores", "make_executor"],
+    "jobs": ["ConvertJob", "JobResult", "MaskJob", "SceneJob", "SegmentJob", "execute"],
+    "plans": ["convert_plan", "masks_plan", "segment_plan"],
+    "runner": ["BATCH_FILE", "FAILURES_FILE", "BatchPlan", "BatchSummary", "run_batch"],
+}
+_HOME_OF = {name: module for module, names in _HOMES.items() for name in names}
 
 __all__ = [
     "BATCH_FILE", "FAILURES_FILE", "BatchPlan", "BatchSummary", "ConvertJob", "DaskExecutor",
@@ -48,3 +67,13 @@ __all__ = [
     "SegmentJob", "available_cores", "discover_dataset", "execute", "is_dataset", "is_scene",
     "convert_plan", "make_executor", "masks_plan", "run_batch", "segment_plan",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """The names above, imported from their module when first used: asking whether a path
+    is a dataset (``batch.dataset``) must not import the executors, numba and the core."""
+    if name not in _HOME_OF:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{_HOME_OF[name]}"), name)
+    globals()[name] = value
+    return value

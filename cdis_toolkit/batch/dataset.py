@@ -15,16 +15,20 @@ which names its output folder, so two scenes with one name are an error.
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 from cdis_toolkit.errors import InputError
+from cdis_toolkit.hookspecs import PluginSpec
 from cdis_toolkit.scene import scene_name_of
 
 SCENE_FILE = "scene.json"
+SCENE_FIELD = "{scene}"
+"""Filled in with each scene's name in plugin option values."""
 
-__all__ = ["DatasetScene", "discover_dataset", "is_dataset", "is_scene", "read_scene_list",
-           "safe_name"]
+__all__ = ["SCENE_FIELD", "DatasetScene", "discover_dataset", "is_dataset", "is_scene",
+           "per_scene_options", "read_scene_list", "safe_name"]
 
 
 @dataclass(frozen=True)
@@ -110,3 +114,16 @@ def discover_dataset(path: str | Path) -> list[DatasetScene]:
                              path)
         scenes[name] = DatasetScene(name, folder)
     return list(scenes.values())
+
+
+def per_scene_options(spec: PluginSpec | None, options: Mapping[str, str],
+                      scene: str) -> dict[str, str]:
+    """``options`` for ``scene``: ``{scene}`` filled in, ``Path`` options made absolute."""
+    paths = {o.name for o in spec.options if o.type is Path} if spec is not None else set()
+    result = {}
+    for key, value in sorted(options.items()):
+        value = value.replace(SCENE_FIELD, scene)
+        if key in paths:
+            value = os.path.abspath(os.path.expanduser(value))
+        result[key] = value
+    return result

@@ -26,7 +26,12 @@ from pathlib import Path
 from typing import Any
 
 from cdis_toolkit import __version__
-from cdis_toolkit.batch.dataset import DatasetScene, discover_dataset
+from cdis_toolkit.batch.dataset import (
+    SCENE_FIELD,
+    DatasetScene,
+    discover_dataset,
+    per_scene_options,
+)
 from cdis_toolkit.batch.jobs import ConvertJob, MaskJob, SceneJob, SegmentJob
 from cdis_toolkit.batch.runner import BatchPlan
 from cdis_toolkit.batch.signature import path_stamp
@@ -35,8 +40,6 @@ from cdis_toolkit.hookspecs import PluginSpec
 from cdis_toolkit.options import resolve_options
 from cdis_toolkit.registry import get_registry
 from cdis_toolkit.segmentation import SegmentConfig
-
-SCENE_FIELD = "{scene}"
 
 __all__ = ["SCENE_FIELD", "convert_plan", "masks_plan", "per_scene_options", "segment_plan"]
 
@@ -51,19 +54,6 @@ def _plugin(kind: str, name: str, options: Mapping[str, str]) -> tuple[PluginSpe
     except metadata.PackageNotFoundError:
         version = "unknown"
     return registered.spec, f"{package} {version}"
-
-
-def per_scene_options(spec: PluginSpec | None, options: Mapping[str, str],
-                      scene: str) -> dict[str, str]:
-    """``options`` for ``scene``: ``{scene}`` filled in, ``Path`` options made absolute."""
-    paths = {o.name for o in spec.options if o.type is Path} if spec is not None else set()
-    result = {}
-    for key, value in sorted(options.items()):
-        value = value.replace(SCENE_FIELD, scene)
-        if key in paths:
-            value = os.path.abspath(os.path.expanduser(value))
-        result[key] = value
-    return result
 
 
 def _path_stamps(spec: PluginSpec | None, options: Mapping[str, str]) -> dict[str, str]:

@@ -9,7 +9,6 @@ share. Given a DATASET (a folder of scenes or a scene list file) it runs every s
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
 from contextlib import AbstractContextManager
 from pathlib import Path
 
@@ -23,11 +22,6 @@ from cdis_toolkit.progress import Progress
 
 # The run itself (numba, OpenCV, the plugins) is imported when the command runs, so that
 # `cdis segment --help` starts in a blink.
-
-SCENE_FILE = "scene.json"
-"""What makes a folder a scene (as :func:`cdis_toolkit.batch.dataset.is_scene` reads it)."""
-SCENE_FIELD = "{scene}"
-"""Filled in with the scene's name in option values (as in :mod:`cdis_toolkit.batch.plans`)."""
 
 __all__ = ["segment"]
 
@@ -77,27 +71,23 @@ def segment(scene_dir: Path, masks_name: str | None, superpoints_name: str, out:
                            superpoints=superpoints_name,
                            superpoint_options=split_pairs(superpoint_options),
                            preset=preset_name, params=params, preview=preview)
-    # A scene folder is never a dataset (batch.dataset.is_dataset): one scene starts decoding
-    # its frames before the batch machinery (numba, scipy: half a second) is imported.
-    if not (scene_dir / SCENE_FILE).is_file():
-        from cdis_toolkit.batch import is_dataset, run_batch, segment_plan
+    # batch.dataset is light: one scene starts decoding its frames before the batch
+    # machinery (numba, scipy: half a second) is imported
+    from cdis_toolkit.batch.dataset import is_dataset, per_scene_options
 
-        if is_dataset(scene_dir):
-            choice = ExecutorChoice(executor, jobs, scheduler, resources)
-            report(run_batch(segment_plan(scene_dir, out, config), choice.factory()))
-            return
+    if is_dataset(scene_dir):
+        from cdis_toolkit.batch import run_batch, segment_plan
+
+        choice = ExecutorChoice(executor, jobs, scheduler, resources)
+        report(run_batch(segment_plan(scene_dir, out, config), choice.factory()))
+        return
     name = scene_name_of(scene_dir)
-    config = dataclasses.replace(config,
-                                 mask_options=_for_scene(config.mask_options, name),
-                                 superpoint_options=_for_scene(config.superpoint_options, name))
+    config = dataclasses.replace(
+        config, mask_options=per_scene_options(None, config.mask_options, name),
+        superpoint_options=per_scene_options(None, config.superpoint_options, name))
     outcome = segment_scene_dir(scene_dir, out, config, Progress("auto", verbosity=verbosity()),
                                 claim=_single_output)
     click.echo(outcome.summary())
-
-
-def _for_scene(options: Mapping[str, str], name: str) -> dict[str, str]:
-    """``batch.plans.per_scene_options(None, options, name)``: ``{scene}`` filled in."""
-    return {key: value.replace(SCENE_FIELD, name) for key, value in sorted(options.items())}
 
 
 def _single_output(out: Path) -> AbstractContextManager[None]:
