@@ -133,11 +133,22 @@ def _index_path() -> Path:
 
 def _environment_stamp() -> list[Any]:
     """What the set of installed distributions depends on: ``sys.path`` and its folders'
-    modification times (installing or removing a distribution changes them)."""
+    modification times (installing or removing a distribution changes them).
+
+    The working folder (``sys.path[0]`` under ``python -m`` and ``python -c``) is stamped by
+    the distributions in it instead: outputs written there change its time at every run,
+    which would make every run miss the index and import every plugin.
+    """
     stamp: list[Any] = [INDEX_FORMAT, __version__, sys.version, sys.prefix]
+    here = os.getcwd()
     for entry in sys.path:
+        folder = entry or "."
         try:
-            stamp.append([entry, os.stat(entry or ".").st_mtime_ns])
+            if os.path.abspath(folder) == here:
+                stamp.append([entry, sorted(name for name in os.listdir(folder)
+                                            if name.endswith((".dist-info", ".egg-info")))])
+            else:
+                stamp.append([entry, os.stat(folder).st_mtime_ns])
         except OSError:
             stamp.append([entry, None])
     return stamp

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import subprocess
 import sys
+import textwrap
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -113,6 +115,31 @@ def test_changed_module_or_new_distribution_is_noticed(fakes: dict[str, Path],
     install_fake_distribution(tmp_path, "cdis-lazy-c", "fake_lazy_c",
                               PLUGIN_SOURCE.format(name="lazy-c"))
     assert _lazy(index).get("masks", "lazy-c").package == "cdis-lazy-c"
+
+
+def test_files_written_in_the_working_folder_keep_the_index(
+        fakes: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    monkeypatch.setattr(sys, "path", ["", *sys.path])  # as under `python -m` / `python -c`
+    index = tmp_path / "index.json"
+    _lazy(index).plugins()
+    _forget("fake_lazy_a", "fake_lazy_b")
+    (work / "runs").mkdir()  # a run's outputs: the folder's time changes
+    _lazy(index).get("masks", "lazy-a")
+    assert "fake_lazy_b" not in sys.modules  # the index still holds: only lazy-a imported
+    # a distribution that appears in the working folder itself is noticed
+    (work / "fake_lazy_w.py").write_text(textwrap.dedent(PLUGIN_SOURCE.format(name="lazy-w")))
+    info = work / "cdis_lazy_w-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: cdis-lazy-w\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text("[cdis]\nfake_lazy_w = fake_lazy_w\n")
+    importlib.invalidate_caches()
+    try:
+        assert _lazy(index).get("masks", "lazy-w").package == "cdis-lazy-w"
+    finally:
+        _forget("fake_lazy_w")
 
 
 def test_duplicate_names_are_an_error_every_time(tmp_path: Path,
