@@ -132,26 +132,29 @@ def _index_path() -> Path:
 
 
 def _environment_stamp() -> list[Any]:
-    """What the set of installed distributions depends on: ``sys.path`` and its folders'
-    modification times (installing or removing a distribution changes them).
+    """What the set of installed distributions depends on: ``sys.path`` and, in each of its
+    folders, the distributions' metadata folders (``*.dist-info``, ``*.egg-info``) with their
+    modification times (installing, upgrading or removing a distribution changes them).
 
-    The working folder (``sys.path[0]`` under ``python -m`` and ``python -c``) is stamped by
-    the distributions in it instead: outputs written there change its time at every run,
-    which would make every run miss the index and import every plugin.
+    Not the folders' own times: outputs written into the working folder or the script's
+    folder (``sys.path[0]``) change those at every run, which made every run miss the index
+    and import every plugin.
     """
     stamp: list[Any] = [INDEX_FORMAT, __version__, sys.version, sys.prefix]
-    here = os.getcwd()
     for entry in sys.path:
-        folder = entry or "."
-        try:
-            if os.path.abspath(folder) == here:
-                stamp.append([entry, sorted(name for name in os.listdir(folder)
-                                            if name.endswith((".dist-info", ".egg-info")))])
-            else:
-                stamp.append([entry, os.stat(folder).st_mtime_ns])
-        except OSError:
-            stamp.append([entry, None])
+        stamp.append([entry, _distributions_stamp(entry or ".")])
     return stamp
+
+
+def _distributions_stamp(folder: str) -> list[list[Any]] | None:
+    """(name, mtime) of every distribution metadata folder in ``folder``; None when it is no
+    readable folder (a zip file, a missing path)."""
+    try:
+        with os.scandir(folder) as entries:
+            return sorted([e.name, e.stat().st_mtime_ns] for e in entries
+                          if e.name.endswith((".dist-info", ".egg-info")))
+    except OSError:
+        return None
 
 
 def _module_stamp(module: str, tops: dict[str, Any]) -> list[Any] | None:
