@@ -137,6 +137,35 @@ static Py_buffer *array_arg(Held *held, PyObject *obj, const char *name, char ki
     return view;
 }
 
+/* One array argument as a function declares it: the object parsed from its tuple, where
+ * the checked buffer goes, and what array_arg checks it against. */
+typedef struct {
+    PyObject *obj;
+    Py_buffer **view;
+    const char *name;
+    char kind;
+    Py_ssize_t itemsize;
+    int ndim;
+    int writable;
+} ArraySpec;
+
+#define COUNT_OF(specs) ((int)(sizeof(specs) / sizeof((specs)[0])))
+
+/* The buffers of ``specs``, checked in order (so the first bad argument is the one named);
+ * 0 with an exception set and every buffer released at the first failure. */
+static int array_args(Held *held, const ArraySpec *specs, int count) {
+    for (int i = 0; i < count; i++) {
+        const ArraySpec *spec = &specs[i];
+        *spec->view = array_arg(held, spec->obj, spec->name, spec->kind, spec->itemsize,
+                                spec->ndim, spec->writable);
+        if (*spec->view == NULL) {
+            release_all(held);
+            return 0;
+        }
+    }
+    return 1;
+}
+
 static Py_ssize_t length(const Py_buffer *view) { return view->shape[0]; }
 
 static int fail(Held *held, const char *message) {
@@ -300,20 +329,21 @@ static PyObject *histograms(PyObject *self, PyObject *args) {
                           &o_hist)) {
         return NULL;
     }
-    Py_buffer *depths = array_arg(&held, o_depths, "depths", 'f', 4, 3, 0);
-    Py_buffer *labels = depths ? array_arg(&held, o_labels, "labels", 'I', 0, 3, 0) : NULL;
-    Py_buffer *lut = labels ? array_arg(&held, o_lut, "lut", 'i', 4, 1, 0) : NULL;
-    Py_buffer *raw = lut ? array_arg(&held, o_raw, "raw_offsets", 'i', 8, 1, 0) : NULL;
-    Py_buffer *counts = raw ? array_arg(&held, o_counts, "counts", 'i', 8, 1, 0) : NULL;
-    Py_buffer *transforms =
-        counts ? array_arg(&held, o_transforms, "transforms", 'f', 8, 3, 0) : NULL;
-    Py_buffer *pair_t = transforms ? array_arg(&held, o_t, "pair_t", 'i', 8, 1, 0) : NULL;
-    Py_buffer *pair_tp = pair_t ? array_arg(&held, o_tp, "pair_tp", 'i', 8, 1, 0) : NULL;
-    Py_buffer *offsets =
-        pair_tp ? array_arg(&held, o_offsets, "hist_offsets", 'i', 8, 1, 0) : NULL;
-    Py_buffer *hist = offsets ? array_arg(&held, o_hist, "hist", 'i', 4, 1, 1) : NULL;
-    if (hist == NULL) {
-        release_all(&held);
+    Py_buffer *depths, *labels, *lut, *raw, *counts, *transforms, *pair_t, *pair_tp;
+    Py_buffer *offsets, *hist;
+    const ArraySpec specs[] = {
+        {o_depths, &depths, "depths", 'f', 4, 3, 0},
+        {o_labels, &labels, "labels", 'I', 0, 3, 0},
+        {o_lut, &lut, "lut", 'i', 4, 1, 0},
+        {o_raw, &raw, "raw_offsets", 'i', 8, 1, 0},
+        {o_counts, &counts, "counts", 'i', 8, 1, 0},
+        {o_transforms, &transforms, "transforms", 'f', 8, 3, 0},
+        {o_t, &pair_t, "pair_t", 'i', 8, 1, 0},
+        {o_tp, &pair_tp, "pair_tp", 'i', 8, 1, 0},
+        {o_offsets, &offsets, "hist_offsets", 'i', 8, 1, 0},
+        {o_hist, &hist, "hist", 'i', 4, 1, 1},
+    };
+    if (!array_args(&held, specs, COUNT_OF(specs))) {
         return NULL;
     }
     Py_ssize_t frames = depths->shape[0], pairs = length(pair_t);
@@ -517,16 +547,18 @@ static PyObject *match(PyObject *self, PyObject *args) {
                           &next_track)) {
         return NULL;
     }
-    Py_buffer *hist = array_arg(&held, o_hist, "hist", 'i', 4, 1, 0);
-    Py_buffer *offsets = hist ? array_arg(&held, o_offsets, "hist_offsets", 'i', 8, 1, 0) : NULL;
-    Py_buffer *pair_t = offsets ? array_arg(&held, o_t, "pair_t", 'i', 8, 1, 0) : NULL;
-    Py_buffer *pair_tp = pair_t ? array_arg(&held, o_tp, "pair_tp", 'i', 8, 1, 0) : NULL;
-    Py_buffer *counts = pair_tp ? array_arg(&held, o_counts, "counts", 'i', 8, 1, 0) : NULL;
-    Py_buffer *slots = counts ? array_arg(&held, o_slots, "offsets", 'i', 8, 1, 0) : NULL;
-    Py_buffer *track_of = slots ? array_arg(&held, o_track, "track_of", 'i', 8, 1, 1) : NULL;
-    Py_buffer *taken = track_of ? array_arg(&held, o_taken, "taken", 'i', 8, 1, 1) : NULL;
-    if (taken == NULL) {
-        release_all(&held);
+    Py_buffer *hist, *offsets, *pair_t, *pair_tp, *counts, *slots, *track_of, *taken;
+    const ArraySpec specs[] = {
+        {o_hist, &hist, "hist", 'i', 4, 1, 0},
+        {o_offsets, &offsets, "hist_offsets", 'i', 8, 1, 0},
+        {o_t, &pair_t, "pair_t", 'i', 8, 1, 0},
+        {o_tp, &pair_tp, "pair_tp", 'i', 8, 1, 0},
+        {o_counts, &counts, "counts", 'i', 8, 1, 0},
+        {o_slots, &slots, "offsets", 'i', 8, 1, 0},
+        {o_track, &track_of, "track_of", 'i', 8, 1, 1},
+        {o_taken, &taken, "taken", 'i', 8, 1, 1},
+    };
+    if (!array_args(&held, specs, COUNT_OF(specs))) {
         return NULL;
     }
     job.hist = (const int32_t *)hist->buf;
@@ -590,11 +622,13 @@ static PyObject *new_tracks(PyObject *self, PyObject *args) {
                           &o_track, &next_track)) {
         return NULL;
     }
-    Py_buffer *counts = array_arg(&held, o_counts, "counts", 'i', 8, 1, 0);
-    Py_buffer *slots = counts ? array_arg(&held, o_slots, "offsets", 'i', 8, 1, 0) : NULL;
-    Py_buffer *track_of = slots ? array_arg(&held, o_track, "track_of", 'i', 8, 1, 1) : NULL;
-    if (track_of == NULL) {
-        release_all(&held);
+    Py_buffer *counts, *slots, *track_of;
+    const ArraySpec specs[] = {
+        {o_counts, &counts, "counts", 'i', 8, 1, 0},
+        {o_slots, &slots, "offsets", 'i', 8, 1, 0},
+        {o_track, &track_of, "track_of", 'i', 8, 1, 1},
+    };
+    if (!array_args(&held, specs, COUNT_OF(specs))) {
         return NULL;
     }
     const int64_t *cnt = (const int64_t *)counts->buf, *off = (const int64_t *)slots->buf;
@@ -699,14 +733,16 @@ static PyObject *count_masks(PyObject *self, PyObject *args) {
                           &o_thin)) {
         return NULL;
     }
-    Py_buffer *labels = array_arg(&held, o_labels, "labels", 'I', 0, 3, 0);
-    Py_buffer *raw = labels ? array_arg(&held, o_raw, "raw_offsets", 'i', 8, 1, 0) : NULL;
-    Py_buffer *area = raw ? array_arg(&held, o_area, "area", 'i', 8, 1, 1) : NULL;
-    Py_buffer *border = area ? array_arg(&held, o_border, "border", 'i', 8, 1, 1) : NULL;
-    Py_buffer *first = border ? array_arg(&held, o_first, "first", 'i', 8, 1, 1) : NULL;
-    Py_buffer *thin = first ? array_arg(&held, o_thin, "thin", 'i', 8, 1, 1) : NULL;
-    if (thin == NULL) {
-        release_all(&held);
+    Py_buffer *labels, *raw, *area, *border, *first, *thin;
+    const ArraySpec specs[] = {
+        {o_labels, &labels, "labels", 'I', 0, 3, 0},
+        {o_raw, &raw, "raw_offsets", 'i', 8, 1, 0},
+        {o_area, &area, "area", 'i', 8, 1, 1},
+        {o_border, &border, "border", 'i', 8, 1, 1},
+        {o_first, &first, "first", 'i', 8, 1, 1},
+        {o_thin, &thin, "thin", 'i', 8, 1, 1},
+    };
+    if (!array_args(&held, specs, COUNT_OF(specs))) {
         return NULL;
     }
     job.raw_offsets = (const int64_t *)raw->buf;
@@ -785,15 +821,17 @@ static PyObject *opportunities(PyObject *self, PyObject *args) {
                           &o_sx, &num_superpoints, &o_out)) {
         return NULL;
     }
-    Py_buffer *c_indptr = array_arg(&held, o_ci, "c_indptr", 'i', 8, 1, 0);
-    Py_buffer *c_indices = c_indptr ? array_arg(&held, o_cx, "c_indices", 'i', 8, 1, 0) : NULL;
-    Py_buffer *p_indptr = c_indices ? array_arg(&held, o_pi, "p_indptr", 'i', 8, 1, 0) : NULL;
-    Py_buffer *p_indices = p_indptr ? array_arg(&held, o_px, "p_indices", 'i', 8, 1, 0) : NULL;
-    Py_buffer *s_indptr = p_indices ? array_arg(&held, o_si, "s_indptr", 'i', 8, 1, 0) : NULL;
-    Py_buffer *s_indices = s_indptr ? array_arg(&held, o_sx, "s_indices", 'i', 8, 1, 0) : NULL;
-    Py_buffer *out = s_indices ? array_arg(&held, o_out, "out", 'i', 8, 1, 1) : NULL;
-    if (out == NULL) {
-        release_all(&held);
+    Py_buffer *c_indptr, *c_indices, *p_indptr, *p_indices, *s_indptr, *s_indices, *out;
+    const ArraySpec specs[] = {
+        {o_ci, &c_indptr, "c_indptr", 'i', 8, 1, 0},
+        {o_cx, &c_indices, "c_indices", 'i', 8, 1, 0},
+        {o_pi, &p_indptr, "p_indptr", 'i', 8, 1, 0},
+        {o_px, &p_indices, "p_indices", 'i', 8, 1, 0},
+        {o_si, &s_indptr, "s_indptr", 'i', 8, 1, 0},
+        {o_sx, &s_indices, "s_indices", 'i', 8, 1, 0},
+        {o_out, &out, "out", 'i', 8, 1, 1},
+    };
+    if (!array_args(&held, specs, COUNT_OF(specs))) {
         return NULL;
     }
     const int64_t *ci = (const int64_t *)c_indptr->buf, *cx = (const int64_t *)c_indices->buf;
@@ -908,6 +946,23 @@ static int alloc_scratch(FootprintScratch *scratch, int64_t num_cells, int64_t k
     return scratch->cell_z && scratch->cell_owner && scratch->point && scratch->point_cell &&
            scratch->point_label && scratch->hidden && scratch->listed &&
            scratch->listed_first && scratch->touched && scratch->counts;
+}
+
+/* association._tally: count one footprint vertex for mask ``label`` (0: none), listing
+ * the masks touched; 0 for a label outside 0..max_masks. */
+static inline int tally(int32_t *counts, int64_t *touched, Py_ssize_t *used, int64_t label,
+                        int64_t max_masks) {
+    if (label == 0) {
+        return 1;
+    }
+    if (label < 0 || label > max_masks) {
+        return 0;
+    }
+    if (counts[label] == 0) {
+        touched[(*used)++] = label;
+    }
+    counts[label] += 1;
+    return 1;
 }
 
 /* association._best: the winning mask of one footprint (ties to the lower id); resets
@@ -1056,16 +1111,9 @@ static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_
                     }
                     continue;
                 }
-                if (label == 0) {
-                    continue;
-                }
-                if (label < 0 || label > max_masks) {
+                if (!tally(counts, touched, &used, label, max_masks)) {
                     return BAD_LABEL;
                 }
-                if (counts[label] == 0) {
-                    touched[used++] = label;
-                }
-                counts[label] += 1;
             }
             if (occluding) {
                 continue;
@@ -1098,16 +1146,9 @@ static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_
                 }
                 seen++;
                 int64_t label = point_label[k];
-                if (label == 0) {
-                    continue;
-                }
-                if (label < 0 || label > max_masks) {
+                if (!tally(counts, touched, &used, label, max_masks)) {
                     return BAD_LABEL;
                 }
-                if (counts[label] == 0) {
-                    touched[used++] = label;
-                }
-                counts[label] += 1;
             }
             job->visible[b * S + s] = (int32_t)seen;
             best_mask(counts, touched, used, job->best_label + b * S + s,
@@ -1142,26 +1183,27 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
                           &o_count, &o_visible, &o_whole)) {
         return NULL;
     }
-    Py_buffer *vertices = array_arg(&held, o_vertices, "vertices", 'f', 8, 2, 0);
-    Py_buffer *first_vertex =
-        vertices ? array_arg(&held, o_first_vertex, "first_vertex", 'i', 8, 1, 0) : NULL;
-    Py_buffer *centres =
-        first_vertex ? array_arg(&held, o_centres, "centres", 'f', 8, 2, 0) : NULL;
-    Py_buffer *radii = centres ? array_arg(&held, o_radii, "radii", 'f', 8, 1, 0) : NULL;
-    Py_buffer *planes = radii ? array_arg(&held, o_planes, "planes", 'f', 8, 2, 0) : NULL;
-    Py_buffer *depths = planes ? array_arg(&held, o_depths, "depths", 'f', 4, 3, 0) : NULL;
-    Py_buffer *labels = depths ? array_arg(&held, o_labels, "labels", 'I', 0, 3, 0) : NULL;
-    Py_buffer *lut = labels ? array_arg(&held, o_lut, "lut", 'i', 4, 1, 0) : NULL;
-    Py_buffer *raw = lut ? array_arg(&held, o_raw, "raw_offsets", 'i', 8, 1, 0) : NULL;
-    Py_buffer *w2c = raw ? array_arg(&held, o_w2c, "world_to_camera", 'f', 8, 3, 0) : NULL;
-    Py_buffer *frames = w2c ? array_arg(&held, o_frames, "frames", 'i', 8, 1, 0) : NULL;
+    Py_buffer *vertices, *first_vertex, *centres, *radii, *planes, *depths, *labels, *lut;
+    Py_buffer *raw, *w2c, *frames;
     Py_buffer *outputs[4];
-    outputs[0] = frames ? array_arg(&held, o_label, "best_label", 'i', 4, 2, 1) : NULL;
-    outputs[1] = outputs[0] ? array_arg(&held, o_count, "best_count", 'i', 4, 2, 1) : NULL;
-    outputs[2] = outputs[1] ? array_arg(&held, o_visible, "visible", 'i', 4, 2, 1) : NULL;
-    outputs[3] = outputs[2] ? array_arg(&held, o_whole, "whole", 'i', 1, 2, 1) : NULL;
-    if (outputs[3] == NULL) {
-        release_all(&held);
+    const ArraySpec specs[] = {
+        {o_vertices, &vertices, "vertices", 'f', 8, 2, 0},
+        {o_first_vertex, &first_vertex, "first_vertex", 'i', 8, 1, 0},
+        {o_centres, &centres, "centres", 'f', 8, 2, 0},
+        {o_radii, &radii, "radii", 'f', 8, 1, 0},
+        {o_planes, &planes, "planes", 'f', 8, 2, 0},
+        {o_depths, &depths, "depths", 'f', 4, 3, 0},
+        {o_labels, &labels, "labels", 'I', 0, 3, 0},
+        {o_lut, &lut, "lut", 'i', 4, 1, 0},
+        {o_raw, &raw, "raw_offsets", 'i', 8, 1, 0},
+        {o_w2c, &w2c, "world_to_camera", 'f', 8, 3, 0},
+        {o_frames, &frames, "frames", 'i', 8, 1, 0},
+        {o_label, &outputs[0], "best_label", 'i', 4, 2, 1},
+        {o_count, &outputs[1], "best_count", 'i', 4, 2, 1},
+        {o_visible, &outputs[2], "visible", 'i', 4, 2, 1},
+        {o_whole, &outputs[3], "whole", 'i', 1, 2, 1},
+    };
+    if (!array_args(&held, specs, COUNT_OF(specs))) {
         return NULL;
     }
     Py_ssize_t num_frames = depths->shape[0], batch = length(frames);
@@ -1385,14 +1427,16 @@ static PyObject *rasterize_triangles(PyObject *self, PyObject *args) {
                           &job.tolerance, &job.min_area, &o_depth, &o_face, &o_weights)) {
         return NULL;
     }
-    Py_buffer *points = array_arg(&held, o_points, "points", 'f', 8, 2, 0);
-    Py_buffer *faces = points ? array_arg(&held, o_faces, "faces", 'i', 8, 2, 0) : NULL;
-    Py_buffer *draw = faces ? array_arg(&held, o_draw, "draw", '?', 1, 1, 0) : NULL;
-    Py_buffer *depth = draw ? array_arg(&held, o_depth, "depth", 'f', 8, 2, 1) : NULL;
-    Py_buffer *face = depth ? array_arg(&held, o_face, "face", 'i', 8, 2, 1) : NULL;
-    Py_buffer *weights = face ? array_arg(&held, o_weights, "weights", 'f', 4, 3, 1) : NULL;
-    if (weights == NULL) {
-        release_all(&held);
+    Py_buffer *points, *faces, *draw, *depth, *face, *weights;
+    const ArraySpec specs[] = {
+        {o_points, &points, "points", 'f', 8, 2, 0},
+        {o_faces, &faces, "faces", 'i', 8, 2, 0},
+        {o_draw, &draw, "draw", '?', 1, 1, 0},
+        {o_depth, &depth, "depth", 'f', 8, 2, 1},
+        {o_face, &face, "face", 'i', 8, 2, 1},
+        {o_weights, &weights, "weights", 'f', 4, 3, 1},
+    };
+    if (!array_args(&held, specs, COUNT_OF(specs))) {
         return NULL;
     }
     job.count = points->shape[0];
