@@ -9,11 +9,18 @@ status 2.
 from __future__ import annotations
 
 import logging
+import os
 import sys
 import warnings
 from typing import Any
 
-import click
+# The toolkit's linear algebra is on tiny matrices (4x4 poses, 3x3 covariances), where BLAS
+# worker threads only spin beside the kernel and decoding threads: about 1 s of CPU in a
+# 300-frame `cdis segment`. One thread, unless the user's environment says otherwise; set
+# before anything imports numpy.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import click  # noqa: E402
 
 from cdis_toolkit import __version__
 from cdis_toolkit.commands import LazyGroup

@@ -25,13 +25,14 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import gc
 import hashlib
 import json
 import platform
 import threading
 import time
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
@@ -566,6 +567,30 @@ def segment_scene_dir(scene_dir: Path, out: Path, config: SegmentConfig,
     """
     progress = progress if progress is not None else Progress("quiet")
     scene_dir, out = Path(scene_dir), Path(out)
+    with _without_cyclic_gc():
+        return _run(scene_dir, out, config, progress, claim)
+
+
+@contextlib.contextmanager
+def _without_cyclic_gc() -> Iterator[None]:
+    """Pause Python's cyclic garbage collector for the run (restored after, also on errors).
+
+    A run makes few reference cycles, but its allocations trigger collections that walk the
+    million objects of numba and scipy with the GIL held, stalling the decoding threads:
+    0.3-0.7 s of CPU in a 300-frame run (``benchmarks/bench_segment.py``). Memory is not
+    affected: arrays are freed by reference counting.
+    """
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+def _run(scene_dir: Path, out: Path, config: SegmentConfig, progress: Progress,
+         claim: Callable[[Path], AbstractContextManager[Any]] | None) -> SegmentOutcome:
     started = time.perf_counter()
     opening: _Opened | Exception
     try:
