@@ -170,6 +170,12 @@ def label_map_sampler(color: Intrinsics, depth: Intrinsics) -> np.ndarray | None
     return index.astype(np.int64).reshape(-1)
 
 
+LABEL_DTYPE = np.uint16
+"""The label maps handed to the core: every mask id fits (at most ``MAX_LABEL`` = 65535 per
+frame, the 16-bit PNG of a label map), at half the memory of int32 (184 MB less for 300
+frames at 640 x 480)."""
+
+
 class _Resampler:
     """Writes a colour-resolution label map into a depth-resolution frame of the T x H x W
     array, through :func:`label_map_sampler`, with no temporary."""
@@ -180,7 +186,7 @@ class _Resampler:
         self.outside = None if sampler is None else np.flatnonzero(sampler < 0)
 
     def __call__(self, labels: np.ndarray, out: np.ndarray) -> None:
-        labels = labels.astype(np.int32, copy=False)
+        labels = labels.astype(out.dtype, copy=False)  # ids fit: check_label_map, 16-bit PNGs
         if self.source is None or self.outside is None:
             out[...] = labels
             return
@@ -191,8 +197,8 @@ class _Resampler:
 
 def _label_maps(scene: Scene, provider: Any, cache_dir: Path | None, out: np.ndarray,
                 progress: Progress) -> None:
-    """Fill ``out`` (int32 T x H x W at depth resolution) with the provider's label maps,
-    computing and caching those not cached yet, in frame order."""
+    """Fill ``out`` (:data:`LABEL_DTYPE` T x H x W at depth resolution) with the provider's
+    label maps, computing and caching those not cached yet, in frame order."""
     resample = _Resampler(scene.color_intrinsics, scene.depth_intrinsics)
     start = 0
     with progress.stage("masks", len(scene.frames)) as advance:
@@ -495,7 +501,7 @@ class _Opened:
     cache_dir: Path | None
     """``OUT/masks-<provider>``; None for precomputed masks."""
     label_maps: np.ndarray
-    """int32 T x H x W at the depth resolution."""
+    """:data:`LABEL_DTYPE` T x H x W at the depth resolution."""
     depths: np.ndarray
     """float32 T x H x W metres."""
     decoding: _FrameDecoding
@@ -514,7 +520,7 @@ def _open(scene_dir: Path, out: Path, config: SegmentConfig) -> _Opened:
         raise InputError("no frame has a valid pose (every pose has a non-finite entry)",
                          scene_dir / "pose")
     k, frames = scene.depth_intrinsics, len(scene.frames)
-    label_maps = np.zeros((frames, k.height, k.width), dtype=np.int32)
+    label_maps = np.zeros((frames, k.height, k.width), dtype=LABEL_DTYPE)
     depths = np.zeros((frames, k.height, k.width), dtype=np.float32)
     cache_dir = None if masks_name == PRECOMPUTED else out / f"masks-{masks_name}"
     from cdis_toolkit.core.chunks import thread_count

@@ -26,11 +26,12 @@ _SIZE = 32  # pixels of the made-up frames (square)
 
 def _tiny_scene() -> dict[str, Any]:
     from cdis_toolkit.scene import Intrinsics
+    from cdis_toolkit.segmentation import LABEL_DTYPE  # the dtypes a real run hands the core
 
     intrinsics = Intrinsics(fx=30.0, fy=30.0, cx=_SIZE / 2 - 0.5, cy=_SIZE / 2 - 0.5,
                             width=_SIZE, height=_SIZE)
     depths = np.full((2, _SIZE, _SIZE), 2.0, dtype=np.float32)
-    labels = np.zeros((2, _SIZE, _SIZE), dtype=np.int32)
+    labels = np.zeros((2, _SIZE, _SIZE), dtype=LABEL_DTYPE)
     labels[:, 4:28, 2:15] = 1
     labels[:, 4:28, 17:30] = 2
     poses = np.stack([np.eye(4), np.eye(4)])
