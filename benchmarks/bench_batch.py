@@ -49,6 +49,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import cdis_toolkit.cli  # noqa: E402,F401 - first, as in the `cdis` command: one BLAS thread
 from cdis_toolkit.batch import SceneJob  # noqa: E402
 
 

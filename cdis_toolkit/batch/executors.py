@@ -187,6 +187,9 @@ def _worker_context() -> Any:
     """The ``forkserver`` start method preloaded with :mod:`cdis_toolkit.batch.warm` where
     the platform has it, else ``spawn``: with the fork server the imports and numba kernels
     are loaded once for all workers instead of once per worker."""
+    # each worker runs its scenes on its share of the cores: BLAS threads would only spin
+    # (the `cdis` command sets the same default before numpy loads; see cli.py)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     if "forkserver" in multiprocessing.get_all_start_methods():
         context = multiprocessing.get_context("forkserver")
         context.set_forkserver_preload(["cdis_toolkit.batch.warm"])

@@ -1,11 +1,12 @@
 """Load everything a scene needs once, before the first worker process exists.
 
 The ``local`` executor starts its workers from a fork server (where the platform has one)
-that imports this module first. Importing it imports the segment path and every plugin
-module, and runs the core once on a tiny made-up scene, so that every numba kernel of the
-core is loaded (from the numba cache, or compiled into it) in the server; each worker forked from it starts with all
-of that in memory. Without it, every worker would import the modules and load each kernel
-again at its first scene (about a second per worker).
+that imports this module first. Importing it imports the segment path and the mask
+provider and superpoint backend plugins, and runs the core once on a tiny made-up scene, so
+that the core's kernels are loaded (the C extension, or numba's from its cache) in the
+server; each worker forked from it starts with all of that in memory. Without it, every
+worker would import the modules and load each kernel again at its first scene (about a
+second per worker).
 
 The tiny scene is two frames of a flat wall 2 m in front of the camera with two rectangular
 masks, and a 20 x 20 vertex grid on the wall cut into four superpoints; its result is thrown
@@ -45,12 +46,15 @@ def _tiny_scene() -> dict[str, Any]:
 
 
 def warm_up() -> None:
-    """Import the segment path and the plugins, and run the core once on the tiny scene."""
+    """Import the segment path and the mask and superpoint plugins, and run the core once on
+    the tiny scene."""
     import cdis_toolkit.segmentation  # noqa: F401
     from cdis_toolkit.core import CdisParams, segment_scene
     from cdis_toolkit.registry import get_registry
 
-    get_registry().table  # noqa: B018 - imports every plugin module
+    registry = get_registry()
+    for kind in ("masks", "superpoints"):  # what a segment or masks job looks up
+        registry.plugins(kind)
 
     params = CdisParams(pixel_stride=1, min_mask_pixels=10, min_match_pixels=4,
                         min_instance_vertices=4)
