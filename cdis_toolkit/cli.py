@@ -8,6 +8,8 @@ status 2.
 
 from __future__ import annotations
 
+import atexit
+import gc
 import logging
 import os
 import sys
@@ -25,6 +27,12 @@ import click  # noqa: E402
 from cdis_toolkit import __version__
 from cdis_toolkit.commands import LazyGroup
 from cdis_toolkit.errors import CdisError
+
+# At exit the interpreter's last garbage collection walks every object of numba, scipy and
+# the rest (0.2-0.3 s after a `cdis segment`); frozen objects are skipped, and memory is
+# handed back either way. Registered at import, before the modules a command loads register
+# theirs, so it runs after them.
+atexit.register(gc.freeze)
 
 LOG_FORMAT = "cdis: %(message)s"
 
