@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import gc
 import hashlib
 import json
@@ -227,8 +228,10 @@ _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # <malloc.h>
 _DEFAULT_TRIM_THRESHOLD = 128 << 10
 
 
+@functools.cache
 def _libc() -> Any:
-    """The process's C library through ctypes when it is glibc (for ``mallopt``), else None."""
+    """The process's C library through ctypes when it is glibc (for ``mallopt``), else None
+    (looked up once: ``platform.libc_ver`` reads the interpreter's executable)."""
     if platform.libc_ver()[0] != "glibc":
         return None
     import ctypes

@@ -51,7 +51,8 @@ MAX_INSTANCES = 999
 
 @dataclass(frozen=True)
 class SegGroup:
-    """One annotated object: ``object_id`` (0-based), raw category, segment ids."""
+    """One annotated object (a ``segGroups`` entry of ScanNet's aggregation file or of
+    ScanNet++'s ``segments_anno.json``): ``object_id``, raw category, segment ids."""
 
     object_id: int
     label: str

@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cdis_datasets.scannet_gt import SegGroup  # one annotated object, as in ScanNet
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.evaluation.protocols import SCANNETPP_CLASSES, SCANNETPP_INSTANCE_CLASS_IDS
 from cdis_toolkit.jsonfile import read_json_object
@@ -121,15 +122,6 @@ def read_label_map(path: str | Path) -> dict[str, str | None]:
         if name and name not in mapping:
             mapping[name] = None if target == "None" else (target or name)
     return mapping
-
-
-@dataclass(frozen=True)
-class SegGroup:
-    """One annotated object of ``segments_anno.json``: raw label and segment ids."""
-
-    object_id: int
-    label: str
-    segments: tuple[int, ...]
 
 
 def read_seg_groups(path: str | Path) -> list[SegGroup]:
