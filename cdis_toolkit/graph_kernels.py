@@ -11,13 +11,14 @@ vertex of very high degree, the sign propagation the point-cloud normals.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
+
+from cdis_toolkit.jit import njit
 
 __all__ = ["propagate_signs_kernel", "segment_sorted_kernel", "vertex_normals_kernel"]
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _find(parent: np.ndarray, x: int) -> int:
     """The root of ``x``; ``x`` is then pointed straight at it (``universe::find``)."""
     y = x
@@ -27,7 +28,7 @@ def _find(parent: np.ndarray, x: int) -> int:
     return y
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _join(parent: np.ndarray, rank: np.ndarray, size: np.ndarray, x: int, y: int) -> int:
     """Join the roots ``x`` and ``y`` by rank (``universe::join``); return the new root."""
     if rank[x] > rank[y]:
@@ -41,7 +42,7 @@ def _join(parent: np.ndarray, rank: np.ndarray, size: np.ndarray, x: int, y: int
     return y
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def segment_sorted_kernel(a: np.ndarray, b: np.ndarray, w: np.ndarray, order: np.ndarray,
                     num_vertices: int, k_thresh: np.float32, min_size: int) -> np.ndarray:
     """Both passes over the edges in ``order``; returns the root of every vertex."""
@@ -72,7 +73,7 @@ def segment_sorted_kernel(a: np.ndarray, b: np.ndarray, w: np.ndarray, order: np
     return roots
 
 
-@numba.njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def vertex_normals_kernel(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """The Segmentator's running mean of unit face normals, face by face (float32, no
     fastmath, so no FMA; error_model="numpy" so that 0/0 gives NaN instead of raising)."""
@@ -109,7 +110,7 @@ def vertex_normals_kernel(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray
     return normals
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def propagate_signs_kernel(order: np.ndarray, predecessors: np.ndarray, normals: np.ndarray) -> None:
     for node in order:
         parent = predecessors[node]

@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from cdis_toolkit.jit import njit
 from cdis_toolkit.native import extension
 
 __all__ = ["rasterize_triangles"]
@@ -31,7 +31,7 @@ _NATIVE = (np.float64, np.int64, np.bool_, np.float64, np.int64, np.float32)
 """dtypes of points, faces, draw, depth, face and weights that the C twin takes."""
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _project(points: np.ndarray, fx: float, fy: float, cx: float, cy: float,
              near: float) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """Image coordinates (pixels) of camera-frame points at least ``near`` deep, else NaN."""
@@ -77,7 +77,7 @@ def rasterize_triangles(points: np.ndarray, faces: np.ndarray, draw: np.ndarray,
            weights)
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _rasterize_triangles(points: np.ndarray, faces: np.ndarray, draw: np.ndarray, fx: float,
                          fy: float, cx: float, cy: float, near: float, tolerance: float,
                          min_area: float, depth: np.ndarray, face: np.ndarray,

@@ -25,11 +25,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
-import numba
 import numpy as np
 
 from cdis_toolkit.atomic import atomic_path
 from cdis_toolkit.errors import InputError
+from cdis_toolkit.jit import njit
 from cdis_toolkit.mesh import Mesh
 from cdis_toolkit.palette import instance_colors
 from cdis_toolkit.raster import rasterize_triangles
@@ -231,7 +231,7 @@ def camera_from_eye(eye: Vector, target: Vector, width: int = 800,
 # Rasterisation
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _splat_kernel(x: np.ndarray, y: np.ndarray, z: np.ndarray, radius: int, width: int,
                   height: int, face_buf: np.ndarray,
                   inv_depth: np.ndarray) -> None:  # pragma: no cover - compiled

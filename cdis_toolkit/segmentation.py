@@ -30,6 +30,7 @@ import gc
 import hashlib
 import json
 import platform
+import sys
 import threading
 import time
 import warnings
@@ -456,11 +457,24 @@ def write_preview(path: Path, mesh: Mesh, instance_ids: np.ndarray,
 
 
 def _versions() -> dict[str, str]:
-    import numba
     import scipy
 
     return {"cdis-toolkit": __version__, "python": platform.python_version(),
-            "numpy": np.__version__, "scipy": scipy.__version__, "numba": numba.__version__}
+            "numpy": np.__version__, "scipy": scipy.__version__, "numba": _numba_version()}
+
+
+@functools.cache
+def _numba_version() -> str:
+    """numba's version from its installed metadata: a run on the C kernels never imports
+    numba (0.3-0.5 s), and ``run.json`` names it all the same."""
+    from importlib import metadata
+
+    if "numba" in sys.modules:
+        return str(sys.modules["numba"].__version__)
+    try:
+        return metadata.version("numba")
+    except metadata.PackageNotFoundError:
+        return "unknown"
 
 
 def _run_record(scene: Scene, masks: dict[str, Any], superpoints: dict[str, Any],

@@ -19,6 +19,7 @@ import dataclasses
 import os
 import shutil
 import socket
+import sys
 import time
 import traceback
 import warnings
@@ -224,19 +225,25 @@ def one_line(exc: BaseException) -> str:
     return line if len(line) <= MAX_ERROR else line[:MAX_ERROR - 3] + "..."
 
 
-def _numba_threads(threads: int | None) -> None:
-    """Give one scene ``threads`` numba threads (thread-local in numba, so set per job)."""
+def _share_threads(threads: int | None) -> None:
+    """Give one scene ``threads`` threads: the core's and the decoders' (``set_thread_limit``)
+    and, where a numba kernel has imported numba, numba's (thread-local, so set per job).
+
+    numba is not imported for it: with the C kernels a worker never needs numba (its import
+    was 0.45 s of each worker's first scene), and the one parallel numba kernel
+    (``cdis_toolkit.visibility``) serves the oracle and the error anatomy, not these jobs.
+    """
     if threads is None:
         threads = _dask_share()
     if threads is None:
         return
-    import numba
-
     from cdis_toolkit.core.chunks import set_thread_limit
 
-    limit = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
-    numba.set_num_threads(max(1, min(threads, limit)))
     set_thread_limit(threads)
+    numba = sys.modules.get("numba")
+    if numba is not None:
+        limit = int(numba.config.NUMBA_NUM_THREADS)
+        numba.set_num_threads(max(1, min(threads, limit)))
 
 
 def _dask_share() -> int | None:
@@ -261,7 +268,7 @@ def execute(job: SceneJob) -> JobResult:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("default")
         try:
-            _numba_threads(job.threads)
+            _share_threads(job.threads)
             status = job.run()
         except Exception as exc:  # noqa: BLE001 - a scene's failure is reported, not raised
             return JobResult(job.scene, "failed", time.perf_counter() - started, one_line(exc),

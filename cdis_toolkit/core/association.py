@@ -40,13 +40,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from cdis_toolkit.core.chunks import for_chunks
 from cdis_toolkit.core.completion import touching_superpoints
 from cdis_toolkit.core.labels import FrameLabels
 from cdis_toolkit.core.params import CdisParams
+from cdis_toolkit.jit import njit
 from cdis_toolkit.native import extension
 from cdis_toolkit.scene import Intrinsics
 
@@ -89,7 +89,7 @@ class Associations:
         return len(self.frame)
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndarray,
                 radii: np.ndarray, planes: np.ndarray, depths: np.ndarray, labels: np.ndarray,
                 lut: np.ndarray, raw_offsets: np.ndarray, max_masks: int,
@@ -213,7 +213,7 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
             _best(counts, touched, used, b, s, best_label, best_count)
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _tally(counts: np.ndarray, touched: np.ndarray, used: int,
            label: int) -> int:  # pragma: no cover - numba
     """Count one footprint vertex for mask ``label`` (0: none); returns how many masks of the
@@ -226,7 +226,7 @@ def _tally(counts: np.ndarray, touched: np.ndarray, used: int,
     return used
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _best(counts: np.ndarray, touched: np.ndarray, used: int, b: int, s: int,
           best_label: np.ndarray, best_count: np.ndarray) -> None:  # pragma: no cover
     """The winning mask of one footprint (ties to the lower id); resets ``counts``."""
@@ -240,7 +240,7 @@ def _best(counts: np.ndarray, touched: np.ndarray, used: int, b: int, s: int,
     best_label[b, s] = top_label
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _hidden(x: float, y: float, z: float, s: int, owner: int, nearest: float,
             planes: np.ndarray, m: np.ndarray, occlusion: float,
             parallel: float) -> bool:  # pragma: no cover

@@ -25,11 +25,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from cdis_toolkit.core.chunks import for_chunks
 from cdis_toolkit.core.params import CdisParams
+from cdis_toolkit.jit import njit
 from cdis_toolkit.native import extension
 
 __all__ = ["FrameLabels", "index_labels"]
@@ -89,7 +89,7 @@ _PRESENCE = 1 << 16
 # :func:`for_chunks` (numba's ``parallel=True`` lowering costs seconds of compilation on a
 # first run, and so does every further kernel). A call writes only the lut ranges and the
 # rows of its own frames.
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _count_masks(labels: np.ndarray, stride: int, raw_offsets: np.ndarray, band_x: int,
                  band_y: int, first_frame: int, last_frame: int, area: np.ndarray,
                  border: np.ndarray, first: np.ndarray,

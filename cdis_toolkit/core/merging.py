@@ -33,11 +33,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from cdis_toolkit.jit import njit
 from cdis_toolkit.native import extension
 
 __all__ = ["Merged", "consistent_counts", "join_pairs", "merge_tracks", "superpoint_sets",
@@ -74,7 +74,7 @@ def track_matrices(track_of_assoc: np.ndarray, superpoint_of_assoc: np.ndarray,
     return counts, presence
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _opportunities(c_indptr: np.ndarray, c_indices: np.ndarray, p_indptr: np.ndarray,
                    p_indices: np.ndarray, s_indptr: np.ndarray, s_indices: np.ndarray,
                    num_superpoints: int) -> np.ndarray:  # pragma: no cover - numba

@@ -34,12 +34,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from cdis_toolkit.core.chunks import for_chunks
 from cdis_toolkit.core.labels import FrameLabels
 from cdis_toolkit.core.params import CdisParams
+from cdis_toolkit.jit import njit
 from cdis_toolkit.native import extension
 from cdis_toolkit.scene import Intrinsics
 
@@ -77,7 +77,7 @@ def frame_pairs(counts: np.ndarray, queue_size: int) -> tuple[np.ndarray, np.nda
     return t[useful], tp[useful]
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _histograms(depths: np.ndarray, labels: np.ndarray, lut: np.ndarray,
                 raw_offsets: np.ndarray, counts: np.ndarray, transforms: np.ndarray,
                 pair_t: np.ndarray, pair_tp: np.ndarray, hist_offsets: np.ndarray,
@@ -158,7 +158,7 @@ def pair_histograms(depths: np.ndarray, labels: np.ndarray, frame_labels: FrameL
     return hist, hist_offsets
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _descending_order(values: np.ndarray, n: int) -> np.ndarray:  # pragma: no cover - numba
     """Indices of ``values[:n]`` by value descending, ties in index order: a bottom-up merge
     sort, the order of ``np.argsort(-values[:n], kind="stable")`` (numba's own stable sort
@@ -191,7 +191,7 @@ def _descending_order(values: np.ndarray, n: int) -> np.ndarray:  # pragma: no c
     return order
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _match(hist: np.ndarray, hist_offsets: np.ndarray, pair_t: np.ndarray, pair_tp: np.ndarray,
            counts: np.ndarray, offsets: np.ndarray, tau: float, min_pixels: int,
            track_of: np.ndarray, taken: np.ndarray, next_track: int) -> int:  # pragma: no cover
@@ -249,7 +249,7 @@ def _match(hist: np.ndarray, hist_offsets: np.ndarray, pair_t: np.ndarray, pair_
     return next_track
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _new_tracks(counts: np.ndarray, offsets: np.ndarray, first: int, last: int,
                 track_of: np.ndarray, next_track: int) -> int:  # pragma: no cover - numba
     """Give every still unmatched mask of frames first..last-1 a new track, in order."""

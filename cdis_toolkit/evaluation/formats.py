@@ -17,10 +17,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numba
 import numpy as np
 
 from cdis_toolkit.errors import InputError
+from cdis_toolkit.jit import njit
 
 __all__ = [
     "IndexLine",
@@ -40,7 +40,7 @@ _ZERO_WORD = np.uint64(0x0A30_0A30_0A30_0A30)  # four "0\n" lines
 _ONE_WORD = np.uint64(0x0A31_0A31_0A31_0A31)  # four "1\n" lines
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _binary_lines_kernel(words: np.ndarray, tail: np.ndarray, out: np.ndarray) -> int:
     """Indices of "1" lines into ``out``; -1 when a line is not "0\\n" or "1\\n".
 
@@ -67,7 +67,7 @@ def _binary_lines_kernel(words: np.ndarray, tail: np.ndarray, out: np.ndarray) -
     return count
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _int_lines_kernel(raw: np.ndarray, end: int, out: np.ndarray) -> int:
     """Parse ``raw[:end]`` as one optionally signed decimal per line (``\\n`` or ``\\r\\n``).
 

@@ -12,10 +12,10 @@ nearest whichever way the mesh's faces are wound.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from cdis_toolkit.errors import InputError
+from cdis_toolkit.jit import njit
 from cdis_toolkit.mesh import Mesh
 from cdis_toolkit.raster import rasterize_triangles
 from cdis_toolkit.scene import Intrinsics
@@ -32,7 +32,7 @@ _INSIDE_TOLERANCE = 1e-9
 _NO_WEIGHTS = np.zeros((0, 0, 3), np.float32)
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _to_camera(vertices: np.ndarray, faces: np.ndarray, pose: np.ndarray, near: float
                ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """Camera-frame points R^T (p - c) of world ``vertices`` (float64 Nx3) for the

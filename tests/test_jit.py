@@ -1,0 +1,101 @@
+"""Lazy numba kernels: numba is imported on a kernel's first call, never by a run on the C
+kernels, and kernels that call kernels compile as with ``numba.njit``."""
+
+from __future__ import annotations
+
+import importlib
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cdis_toolkit.jit import LazyKernel
+
+
+def _module(tmp_path: Path, name: str, source: str):
+    (tmp_path / f"{name}.py").write_text(textwrap.dedent(source))
+    sys.path.insert(0, str(tmp_path))
+    try:
+        return importlib.import_module(name)
+    finally:
+        sys.path.remove(str(tmp_path))
+        sys.modules.pop(name, None)
+
+
+def test_kernels_calling_kernels_and_prange(tmp_path: Path) -> None:
+    module = _module(tmp_path, "lazy_kernels_case", """
+        import numpy as np
+        from cdis_toolkit.jit import njit
+
+        @njit()
+        def square(x):
+            return x * x
+
+        @njit()
+        def total(values):
+            out = 0.0
+            for v in values:
+                out += square(v)
+            return out
+
+        @njit(parallel=True)
+        def doubled(values):
+            out = np.empty_like(values)
+            for i in numba.prange(len(values)):  # noqa: F821 - given by cdis_toolkit.jit
+                out[i] = 2 * values[i]
+            return out
+        """)
+    assert isinstance(module.total, LazyKernel) and not module.total.built
+    values = np.arange(5, dtype=np.float64)
+    assert module.total(values) == 30.0
+    assert module.total.built
+    # the callee was replaced in the module by its dispatcher, which numba typed
+    assert not isinstance(module.square, LazyKernel)
+    assert module.square(3.0) == 9.0
+    assert np.array_equal(module.doubled(values), 2 * values)
+    assert "lazy_kernels_case.total" in repr(module.total)
+
+
+def test_an_error_in_a_kernel_is_numbas(tmp_path: Path) -> None:
+    module = _module(tmp_path, "lazy_kernels_bad", """
+        from cdis_toolkit.jit import njit
+
+        @njit()
+        def bad(x):
+            return undefined_name + x  # noqa: F821
+        """)
+    import numba
+
+    with pytest.raises(numba.core.errors.TypingError):
+        module.bad(1)
+
+
+def test_a_segment_run_on_the_c_kernels_never_imports_numba() -> None:
+    from cdis_toolkit.native import extension
+
+    if extension("_kernels") is None:
+        pytest.skip("the C extension is not available")
+    # the warm-up imports the segment path and runs the core on a small made-up scene
+    script = textwrap.dedent("""
+        import sys
+        from cdis_toolkit.batch.warm import warm_up
+        warm_up()
+        import cdis_toolkit.evaluation.formats, cdis_toolkit.raster, cdis_toolkit.batch.staging
+        assert "numba" not in sys.modules, "numba was imported"
+        print("ok")
+        """)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parents[1], env=_without_no_extension())
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "ok"
+
+
+def _without_no_extension() -> dict[str, str]:
+    import os
+
+    env = dict(os.environ)
+    env.pop("CDIS_NO_EXTENSION", None)
+    return env
