@@ -17,6 +17,8 @@
  * footprints(...)       cdis_toolkit.core.association._footprints (and its _best and
  *                       _hidden; scratch arrays allocated per call)
  * rasterize_triangles(...) cdis_toolkit.raster._rasterize_triangles (and its _project)
+ * consecutive(raw, out, ids) -> count  the mask ids of a label map renumbered 1..K
+ *                       (cdis_masks.precomputed._consecutive, numpy there)
  *
  * Arguments are the numba kernels' arguments, in the same order. Arrays must be
  * C-contiguous with the dtypes of the core (checked: TypeError for a wrong dtype, ValueError
@@ -1478,6 +1480,95 @@ static PyObject *rasterize_triangles(PyObject *self, PyObject *args) {
     return finish(&held, status, "a face index is out of range of the points");
 }
 
+/* ------------------------------------------------------------------------------------------
+ * Label maps read from disk (plugins/cdis_masks/precomputed.py). */
+
+/* ``out`` = ``raw`` with its ids >= 1 renumbered 1..K in increasing order (0 stays 0);
+ * the original ids go to ids[0..K-1]. ``present`` and ``lut`` have one entry per value. */
+static Py_ssize_t renumber(const void *raw, void *out, Py_ssize_t size, int wide,
+                           unsigned char *present, uint16_t *lut, int64_t *ids,
+                           Py_ssize_t values) {
+    const uint8_t *raw8 = (const uint8_t *)raw;
+    const uint16_t *raw16 = (const uint16_t *)raw;
+    memset(present, 0, (size_t)values);
+    for (Py_ssize_t i = 0; i < size; i++) {
+        present[wide ? raw16[i] : raw8[i]] = 1;
+    }
+    Py_ssize_t count = 0;
+    lut[0] = 0;
+    for (Py_ssize_t value = 1; value < values; value++) {
+        if (present[value]) {
+            ids[count++] = value;
+            lut[value] = (uint16_t)count;
+        }
+    }
+    if (wide) {
+        uint16_t *out16 = (uint16_t *)out;
+        for (Py_ssize_t i = 0; i < size; i++) {
+            out16[i] = lut[raw16[i]];
+        }
+    } else {
+        uint8_t *out8 = (uint8_t *)out;
+        for (Py_ssize_t i = 0; i < size; i++) {
+            out8[i] = (uint8_t)lut[raw8[i]];
+        }
+    }
+    return count;
+}
+
+static PyObject *consecutive(PyObject *self, PyObject *args) {
+    PyObject *o_raw, *o_out, *o_ids;
+    Held held = {.count = 0, .function = "consecutive"};
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOO:consecutive", &o_raw, &o_out, &o_ids)) {
+        return NULL;
+    }
+    Py_buffer *raw, *out, *ids;
+    const ArraySpec specs[] = {
+        {o_raw, &raw, "raw", 'I', 0, 2, 0},
+        {o_out, &out, "out", 'I', 0, 2, 1},
+        {o_ids, &ids, "ids", 'i', 8, 1, 1},
+    };
+    if (!array_args(&held, specs, COUNT_OF(specs))) {
+        return NULL;
+    }
+    if (format_kind(raw->format) != 'u' || raw->itemsize > 2) {
+        release_all(&held);
+        PyErr_SetString(PyExc_TypeError, "consecutive: raw must be a uint8 or uint16 array");
+        return NULL;
+    }
+    Py_ssize_t values = (Py_ssize_t)1 << (8 * raw->itemsize);
+    int ok = 1;
+    if (format_kind(out->format) != 'u' || out->itemsize != raw->itemsize) {
+        ok = fail(&held, "out must have the dtype of raw");
+    } else if (out->shape[0] != raw->shape[0] || out->shape[1] != raw->shape[1]) {
+        ok = fail(&held, "out must have the shape of raw");
+    } else if (length(ids) < values - 1) {
+        ok = fail(&held, "ids must hold one entry per possible id");
+    }
+    if (!ok) {
+        release_all(&held);
+        return NULL;
+    }
+    unsigned char *present = (unsigned char *)malloc((size_t)values);
+    uint16_t *lut = (uint16_t *)malloc((size_t)values * sizeof(uint16_t));
+    if (present == NULL || lut == NULL) {
+        free(present);
+        free(lut);
+        release_all(&held);
+        return PyErr_NoMemory();
+    }
+    Py_ssize_t count;
+    Py_BEGIN_ALLOW_THREADS
+    count = renumber(raw->buf, out->buf, raw->shape[0] * raw->shape[1], raw->itemsize == 2,
+                     present, lut, (int64_t *)ids->buf, values);
+    Py_END_ALLOW_THREADS
+    free(present);
+    free(lut);
+    release_all(&held);
+    return PyLong_FromSsize_t(count);
+}
+
 /* ------------------------------------------------------------------------------------------ */
 
 static PyMethodDef methods[] = {
@@ -1505,6 +1596,9 @@ static PyMethodDef methods[] = {
     {"rasterize_triangles", rasterize_triangles, METH_VARARGS,
      "rasterize_triangles(points, faces, draw, fx, fy, cx, cy, near, tolerance, min_area, "
      "depth, face, weights): cdis_toolkit.raster.rasterize_triangles."},
+    {"consecutive", consecutive, METH_VARARGS,
+     "consecutive(raw, out, ids) -> count: the ids >= 1 of the uint8/uint16 label map raw "
+     "renumbered 1..count into out (same dtype and shape), the original ids into ids."},
     {NULL, NULL, 0, NULL},
 };
 

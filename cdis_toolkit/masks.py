@@ -1,7 +1,7 @@
 """Per-frame 2D label maps: reading, writing, flattening overlapping masks, and the cache.
 
-A label map is an int32 HxW array for one frame at the colour resolution: 0 = no mask,
-1..K local mask ids. On disk it is a uint16 PNG ``<dir>/<frame id>.png``; the masks of a
+A label map is an int32 (or uint8/uint16) HxW array for one frame at the colour
+resolution: 0 = no mask, 1..K local mask ids. On disk it is a uint16 PNG ``<dir>/<frame id>.png``; the masks of a
 scene live in one folder together with ``scores.json``::
 
     {"format": "cdis-masks/1", "frames": {"<frame id>": [score of label 1, label 2, ...]}}
@@ -86,17 +86,19 @@ def check_label_map(labels: Any, scores: Any, shape: tuple[int, int],
                     owner: str) -> tuple[np.ndarray, np.ndarray]:
     """Validate a provider's output: int HxW label map of ``shape`` and one score per label.
 
-    Returns the label map as int32 and the scores as float32 (exactly ``labels.max()`` of
-    them). ``owner`` names the culprit in the error message.
+    Returns the label map as int32 (a uint8 or uint16 map as it is: its ids fit, and a
+    copy of each frame would cost a pass over it) and the scores as float32 (exactly
+    ``labels.max()`` of them). ``owner`` names the culprit in the error message.
     """
     labels = np.asarray(labels)
     if labels.shape != shape or not np.issubdtype(labels.dtype, np.integer):
         raise PluginError(f"{owner} returned a label map of {labels.dtype} {labels.shape}; "
                           f"expected integers of shape {shape}")
-    labels = labels.astype(np.int32, copy=False)
+    if labels.dtype not in (np.uint8, np.uint16):
+        labels = labels.astype(np.int32, copy=False)
+        if labels.size and labels.min() < 0:
+            raise PluginError(f"{owner} returned negative labels")
     count = int(labels.max()) if labels.size else 0
-    if labels.size and labels.min() < 0:
-        raise PluginError(f"{owner} returned negative labels")
     if count > MAX_LABEL:
         raise PluginError(f"{owner} returned {count} labels; at most {MAX_LABEL} fit a label map")
     scores = np.asarray(scores, dtype=np.float32).reshape(-1)
@@ -228,7 +230,8 @@ def _read_cached(png: Path, shape: tuple[int, int]) -> np.ndarray:
 
 def frame_label_map(scene: Scene, frame: Frame, provider: MaskProvider,
                     cache_dir: Path | None) -> tuple[np.ndarray, np.ndarray | None]:
-    """The int32 label map of one frame at the colour resolution, with the provider's float32
+    """The label map of one frame at the colour resolution (int32, or a provider's uint8 /
+    uint16 map as it is: :func:`check_label_map`), with the provider's float32
     scores, or None as scores when it was read from ``<cache_dir>/<frame id>.png``."""
     png = cache_dir / f"{frame.id}.png" if cache_dir is not None else None
     if png is not None and png.is_file():

@@ -609,3 +609,56 @@ def test_cdis_no_extension_disables_the_extension() -> None:
                          text=True, check=False)
     assert run.returncode != 0
     assert "disabled by CDIS_NO_EXTENSION" in run.stderr
+
+
+# --------------------------------------------------------------------------------------------
+# Label maps read from disk (the precomputed mask provider)
+
+
+def _numpy_consecutive(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    from cdis_masks import precomputed
+
+    compiled, precomputed._compiled = precomputed._compiled, None
+    try:
+        return precomputed._consecutive(raw)
+    finally:
+        precomputed._compiled = compiled
+
+
+@pytest.mark.parametrize(("dtype", "top", "shape"), [
+    (np.uint16, 65535, (48, 64)),  # the largest id, gaps everywhere
+    (np.uint16, 40, (31, 17)),
+    (np.uint16, 0, (8, 8)),  # no mask at all
+    (np.uint8, 255, (40, 40)),
+    (np.uint8, 3, (5, 7)),
+    (np.uint16, 12, (0, 9)),  # empty map
+])
+def test_consecutive_equals_numpy(dtype: type, top: int, shape: tuple[int, int]) -> None:
+    from cdis_masks.precomputed import _consecutive
+
+    rng = np.random.default_rng(top + shape[0])
+    raw = rng.integers(0, top + 1, size=shape).astype(dtype)
+    raw[raw % 7 == 3] = 0
+    labels, ids = _consecutive(raw)
+    expected_labels, expected_ids = _numpy_consecutive(raw)
+    _same(labels, expected_labels)
+    _same(ids, expected_ids)
+    assert labels.max(initial=0) == len(ids)
+
+
+def test_consecutive_identity_and_bad_arguments() -> None:
+    raw = np.array([[0, 1, 2], [3, 3, 0]], np.uint16)
+    out, ids = np.empty_like(raw), np.empty(65535, np.int64)
+    assert kernels.consecutive(raw, out, ids) == 3
+    _same(out, raw)
+    assert list(ids[:3]) == [1, 2, 3]
+    with pytest.raises(TypeError, match="uint8 or uint16"):
+        kernels.consecutive(raw.astype(np.int32), out.astype(np.int32), ids)
+    with pytest.raises(ValueError, match="dtype of raw"):
+        kernels.consecutive(raw, out.astype(np.uint8), ids)
+    with pytest.raises(ValueError, match="shape of raw"):
+        kernels.consecutive(raw, np.empty((3, 2), np.uint16), ids)
+    with pytest.raises(ValueError, match="one entry per possible id"):
+        kernels.consecutive(raw, out, np.empty(100, np.int64))
+    with pytest.raises(ValueError, match="C-contiguous"):
+        kernels.consecutive(np.zeros((4, 6), np.uint16)[:, ::2], out, ids)

@@ -36,7 +36,8 @@ def _predict(provider: PrecomputedProvider, frame_id: str, folder: Path | None =
 
 
 def _same_partition(labels: np.ndarray, ids: np.ndarray) -> None:
-    assert labels.dtype == np.int32 and labels.shape == ids.shape
+    # int32, or a PNG's uint8 / uint16 kept (its ids fit)
+    assert labels.dtype in (np.int32, np.uint8, np.uint16) and labels.shape == ids.shape
     assert np.array_equal(labels == 0, ids == 0)
     for value in np.unique(ids[ids > 0]):
         assert len(np.unique(labels[ids == value])) == 1

@@ -33,10 +33,13 @@ from cdis_toolkit.errors import InputError
 from cdis_toolkit.hookspecs import FrameContext, MaskProviderSpec, OptionSpec, hookimpl
 from cdis_toolkit.imagefile import read_image
 from cdis_toolkit.masks import MAX_LABEL, SCORES_FILE, flatten_masks, read_scores
+from cdis_toolkit.native import extension
 from cdis_toolkit.scene import CdisWarning
 
 MAX_ASPECT_CHANGE = 0.02
 """Masks whose aspect ratio differs more from the colour images' are refused, not resized."""
+_compiled = extension("_kernels")
+
 LAYOUTS = ("auto", "cdis", "official-cdis", "maskclustering", "sai3d", "npz")
 MISSING = ("error", "skip")
 _PATTERNS = {
@@ -220,8 +223,19 @@ class PrecomputedProvider:
 
 
 def _consecutive(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Relabel ids >= 1 to 1..K in increasing order (int32 labels, 0 none); also return the
-    original id of each."""
+    """Relabel ids >= 1 to 1..K in increasing order (0 none); also return the original id
+    of each (int64). The labels keep the dtype of a uint8 or uint16 map (a PNG's), else are
+    int32.
+
+    A PNG's map is renumbered in one C pass with the GIL released where the extension was
+    built (frames decode on threads: numpy's histogram and fancy indexing hold the GIL and
+    took 0.4 s of a 300-frame ``cdis segment``), else by the numpy code below.
+    """
+    if raw.dtype in (np.uint8, np.uint16) and _compiled is not None and raw.ndim == 2:
+        raw = np.ascontiguousarray(raw)
+        labels, ids = np.empty_like(raw), np.empty(np.iinfo(raw.dtype).max, np.int64)
+        count = _compiled.consecutive(raw, labels, ids)
+        return labels, ids[:count].copy()
     if raw.dtype.kind != "u":  # unsigned ids (a PNG's) are never negative
         raw = np.where(raw > 0, raw, 0)
     top = int(raw.max(initial=0))
@@ -230,10 +244,11 @@ def _consecutive(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     else:
         ids = np.unique(raw)
     ids = ids[ids > 0]
+    dtype = raw.dtype if raw.dtype in (np.uint8, np.uint16) else np.dtype(np.int32)
     if len(ids) == 0:
-        return np.zeros(raw.shape, np.int32), ids.astype(np.int64)
-    lookup = np.zeros(int(ids[-1]) + 1, np.int32)
-    lookup[ids] = np.arange(1, len(ids) + 1, dtype=np.int32)
+        return np.zeros(raw.shape, dtype), ids.astype(np.int64)
+    lookup = np.zeros(int(ids[-1]) + 1, dtype)
+    lookup[ids] = np.arange(1, len(ids) + 1, dtype=dtype)
     return lookup[raw], ids.astype(np.int64)
 
 
