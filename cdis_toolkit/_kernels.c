@@ -188,6 +188,20 @@ static inline int64_t label_at(const void *labels, int code, Py_ssize_t i) {
     }
 }
 
+/* The address of label ``i`` (for a prefetch). */
+static inline const void *label_address(const void *labels, int code, Py_ssize_t i) {
+    return (const char *)labels + i * (code < 0 ? -code : code);
+}
+
+/* A hint to load a cache line ahead of its use; no effect on any result. */
+#if defined(__GNUC__) || defined(__clang__)
+#define PREFETCH(address) __builtin_prefetch((address), 0, 1)
+#else
+#define PREFETCH(address) ((void)(address))
+#endif
+
+enum { WARP_BLOCK = 128 }; /* pixels or vertices projected ahead of their depth tests */
+
 static int label_code(const Py_buffer *view) {
     int size = (int)view->itemsize;
     return format_kind(view->format) == 'u' ? -size : size;
@@ -250,8 +264,15 @@ typedef struct {
     int32_t *hist;
 } HistogramJob;
 
+/* The pixels of one block of a row that warp into the other frame: where each comes from
+ * and lands (pixel indices) and its depth in the other camera. */
+typedef struct {
+    Py_ssize_t source[WARP_BLOCK], landing[WARP_BLOCK];
+    double z[WARP_BLOCK];
+} WarpBlock;
+
 static int histogram_pairs(const HistogramJob *job, Py_ssize_t first, Py_ssize_t last,
-                           double *rx) {
+                           double *rx, WarpBlock *warp) {
     const Py_ssize_t height = job->height, width = job->width, stride = job->stride;
     const double fx = job->fx, fy = job->fy, cx = job->cx, cy = job->cy;
     const double tolerance = job->tolerance;
@@ -279,39 +300,56 @@ static int histogram_pairs(const HistogramJob *job, Py_ssize_t first, Py_ssize_t
         Py_ssize_t labels_t = t * job->frame_pixels, labels_p = tp * job->frame_pixels;
         for (Py_ssize_t y = 0; y < height; y += stride) {
             double ry = ((double)y - cy) / fy;
-            for (Py_ssize_t x = 0; x < width; x += stride) {
-                float d = depth_t[y * width + x];
-                if (!(d > 0.0)) {
-                    continue;
+            for (Py_ssize_t x0 = 0; x0 < width; x0 += WARP_BLOCK * stride) {
+                /* first the warp of a block of pixels (prefetching where each lands), then
+                 * the depth test and the counts: the landing pixels' depths and labels are
+                 * cache misses, which overlap instead of stalling each pixel in turn */
+                Py_ssize_t end = x0 + WARP_BLOCK * stride < width ? x0 + WARP_BLOCK * stride
+                                                                  : width;
+                int n = 0;
+                for (Py_ssize_t x = x0; x < end; x += stride) {
+                    float d = depth_t[y * width + x];
+                    if (!(d > 0.0)) {
+                        continue;
+                    }
+                    double px = rx[x] * d;
+                    double py = ry * d;
+                    double zq = m20 * px + m21 * py + m22 * d + m23;
+                    if (!(zq > 0.0)) {
+                        continue;
+                    }
+                    double iz = 1.0 / zq;
+                    double u = floor((m00 * px + m01 * py + m02 * d + m03) * iz * fx + cx + 0.5);
+                    if (!(u >= 0) || u >= (double)width) { /* NaN: skipped */
+                        continue;
+                    }
+                    double v = floor((m10 * px + m11 * py + m12 * d + m13) * iz * fy + cy + 0.5);
+                    if (!(v >= 0) || v >= (double)height) {
+                        continue;
+                    }
+                    Py_ssize_t landing = (Py_ssize_t)v * width + (Py_ssize_t)u;
+                    PREFETCH(depth_p + landing);
+                    PREFETCH(label_address(labels, code, labels_p + landing));
+                    warp->source[n] = y * width + x;
+                    warp->landing[n] = landing;
+                    warp->z[n] = zq;
+                    n++;
                 }
-                double px = rx[x] * d;
-                double py = ry * d;
-                double zq = m20 * px + m21 * py + m22 * d + m23;
-                if (!(zq > 0.0)) {
-                    continue;
+                for (int k = 0; k < n; k++) {
+                    Py_ssize_t landing = warp->landing[k];
+                    float dq = depth_p[landing];
+                    if (!(dq > 0.0) || fabs(warp->z[k] - dq) > tolerance) {
+                        continue;
+                    }
+                    int64_t raw = label_at(labels, code, labels_t + warp->source[k]);
+                    int64_t a = 0 < raw && raw < raw_tn ? lut[raw_t0 + raw] : 0;
+                    raw = label_at(labels, code, labels_p + landing);
+                    int64_t b = 0 < raw && raw < raw_pn ? lut[raw_p0 + raw] : 0;
+                    if (a < 0 || a > rows || b < 0 || b >= columns) {
+                        return BAD_LABEL;
+                    }
+                    hist[a * columns + b] += 1;
                 }
-                double iz = 1.0 / zq;
-                double u = floor((m00 * px + m01 * py + m02 * d + m03) * iz * fx + cx + 0.5);
-                if (!(u >= 0) || u >= (double)width) { /* NaN: skipped */
-                    continue;
-                }
-                double v = floor((m10 * px + m11 * py + m12 * d + m13) * iz * fy + cy + 0.5);
-                if (!(v >= 0) || v >= (double)height) {
-                    continue;
-                }
-                Py_ssize_t iu = (Py_ssize_t)u, iv = (Py_ssize_t)v;
-                float dq = depth_p[iv * width + iu];
-                if (!(dq > 0.0) || fabs(zq - dq) > tolerance) {
-                    continue;
-                }
-                int64_t raw = label_at(labels, code, labels_t + y * width + x);
-                int64_t a = 0 < raw && raw < raw_tn ? lut[raw_t0 + raw] : 0;
-                raw = label_at(labels, code, labels_p + iv * width + iu);
-                int64_t b = 0 < raw && raw < raw_pn ? lut[raw_p0 + raw] : 0;
-                if (a < 0 || a > rows || b < 0 || b >= columns) {
-                    return BAD_LABEL;
-                }
-                hist[a * columns + b] += 1;
             }
         }
     }
@@ -398,15 +436,19 @@ static PyObject *histograms(PyObject *self, PyObject *args) {
     job.stride = stride;
     job.hist = (int32_t *)hist->buf;
     double *rx = (double *)malloc(sizeof(double) * (size_t)(job.width > 0 ? job.width : 1));
-    if (rx == NULL) {
+    WarpBlock *warp = (WarpBlock *)malloc(sizeof(WarpBlock));
+    if (rx == NULL || warp == NULL) {
+        free(rx);
+        free(warp);
         release_all(&held);
         return PyErr_NoMemory();
     }
     int status;
     Py_BEGIN_ALLOW_THREADS
-    status = histogram_pairs(&job, (Py_ssize_t)first, (Py_ssize_t)last, rx);
+    status = histogram_pairs(&job, (Py_ssize_t)first, (Py_ssize_t)last, rx, warp);
     Py_END_ALLOW_THREADS
     free(rx);
+    free(warp);
     return finish(&held, status, "a lut entry is not a compact id of its frame");
 }
 
@@ -907,8 +949,16 @@ typedef struct {
     int8_t *whole;
 } FootprintJob;
 
+/* The vertices of one block of a superpoint that project into the frame: the pixel each
+ * lands on (index, column, row) and its camera coordinates. */
+typedef struct {
+    Py_ssize_t pixel[WARP_BLOCK], u[WARP_BLOCK], v[WARP_BLOCK];
+    double x[WARP_BLOCK], y[WARP_BLOCK], z[WARP_BLOCK];
+} ProjectedBlock;
+
 /* The scratch arrays of one call (association._footprints's np.empty / np.zeros). */
 typedef struct {
+    ProjectedBlock *block;
     double *cell_z, *point;
     int64_t *cell_owner, *point_cell, *point_label, *listed, *listed_first, *touched;
     unsigned char *hidden;
@@ -916,6 +966,7 @@ typedef struct {
 } FootprintScratch;
 
 static void free_scratch(FootprintScratch *scratch) {
+    free(scratch->block);
     free(scratch->cell_z);
     free(scratch->point);
     free(scratch->cell_owner);
@@ -935,6 +986,7 @@ static void *allocate(int64_t count, size_t size) {
 
 static int alloc_scratch(FootprintScratch *scratch, int64_t num_cells, int64_t kept,
                          int64_t listed, int64_t masks) {
+    scratch->block = (ProjectedBlock *)malloc(sizeof(ProjectedBlock));
     scratch->cell_z = (double *)allocate(num_cells, sizeof(double));
     scratch->cell_owner = (int64_t *)allocate(num_cells, sizeof(int64_t));
     scratch->point = (double *)allocate(3 * kept, sizeof(double));
@@ -945,7 +997,7 @@ static int alloc_scratch(FootprintScratch *scratch, int64_t num_cells, int64_t k
     scratch->listed_first = (int64_t *)allocate(listed + 1, sizeof(int64_t));
     scratch->touched = (int64_t *)allocate(masks, sizeof(int64_t));
     scratch->counts = (int32_t *)calloc((size_t)masks, sizeof(int32_t));
-    return scratch->cell_z && scratch->cell_owner && scratch->point && scratch->point_cell &&
+    return scratch->block && scratch->cell_z && scratch->cell_owner && scratch->point && scratch->point_cell &&
            scratch->point_label && scratch->hidden && scratch->listed &&
            scratch->listed_first && scratch->touched && scratch->counts;
 }
@@ -1036,6 +1088,7 @@ static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_
     int64_t *listed_first = scratch->listed_first, *touched = scratch->touched;
     unsigned char *hidden = scratch->hidden;
     int32_t *counts = scratch->counts;
+    ProjectedBlock *block = scratch->block;
     /* locals, not job->: the scratch writes could alias the job's arrays for the compiler */
     const double *vertices = job->vertices, *centres = job->centres, *radii = job->radii;
     const int64_t *first_vertex = job->first_vertex;
@@ -1073,48 +1126,70 @@ static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_
                 num_listed++;
             }
             const int64_t vertex_end = first_vertex[s + 1];
-            for (int64_t i = first_vertex[s]; i < vertex_end; i++) {
-                const double *w = vertices + 3 * i;
-                double vx = w[0], vy = w[1], vz = w[2];
-                double z = m[8] * vx + m[9] * vy + m[10] * vz + m[11];
-                if (!(z > 0.0)) {
-                    continue;
-                }
-                double x = m[0] * vx + m[1] * vy + m[2] * vz + m[3];
-                double u = floor(x * fx / z + cx + 0.5);
-                if (!(u >= 0) || u >= (double)width) { /* NaN: skipped */
-                    continue;
-                }
-                double y = m[4] * vx + m[5] * vy + m[6] * vz + m[7];
-                double v = floor(y * fy / z + cy + 0.5);
-                if (!(v >= 0) || v >= (double)height) {
-                    continue;
-                }
-                Py_ssize_t iu = (Py_ssize_t)u, iv = (Py_ssize_t)v;
-                float d = depth[iv * width + iu];
-                if (!(d > 0.0) || fabs(z - d) > tolerance) {
-                    continue;
-                }
-                seen++;
-                int64_t raw = label_at(labels, code, labels_t + iv * width + iu);
-                int64_t label = 0 < raw && raw < raw_n ? lut[raw0 + raw] : 0;
-                if (occluding) {
-                    /* first pass: remember the vertex, keep the nearest superpoint per cell */
-                    int64_t c = (iv / cell) * cells_x + iu / cell;
-                    point[3 * stored] = x;
-                    point[3 * stored + 1] = y;
-                    point[3 * stored + 2] = z;
-                    point_cell[stored] = c;
-                    point_label[stored] = label;
-                    stored++;
-                    if (z < cell_z[c]) {
-                        cell_z[c] = z;
-                        cell_owner[c] = s;
+            for (int64_t i0 = first_vertex[s]; i0 < vertex_end; i0 += WARP_BLOCK) {
+                /* first the projection of a block of vertices (prefetching the pixels they
+                 * land on), then the depth tests and the counts in vertex order: the
+                 * pixels' depths and labels are cache misses, which then overlap */
+                int64_t end = i0 + WARP_BLOCK < vertex_end ? i0 + WARP_BLOCK : vertex_end;
+                int n = 0;
+                for (int64_t i = i0; i < end; i++) {
+                    const double *w = vertices + 3 * i;
+                    double vx = w[0], vy = w[1], vz = w[2];
+                    double z = m[8] * vx + m[9] * vy + m[10] * vz + m[11];
+                    if (!(z > 0.0)) {
+                        continue;
                     }
-                    continue;
+                    double x = m[0] * vx + m[1] * vy + m[2] * vz + m[3];
+                    double u = floor(x * fx / z + cx + 0.5);
+                    if (!(u >= 0) || u >= (double)width) { /* NaN: skipped */
+                        continue;
+                    }
+                    double y = m[4] * vx + m[5] * vy + m[6] * vz + m[7];
+                    double v = floor(y * fy / z + cy + 0.5);
+                    if (!(v >= 0) || v >= (double)height) {
+                        continue;
+                    }
+                    Py_ssize_t iu = (Py_ssize_t)u, iv = (Py_ssize_t)v;
+                    Py_ssize_t pixel = iv * width + iu;
+                    PREFETCH(depth + pixel);
+                    PREFETCH(label_address(labels, code, labels_t + pixel));
+                    block->pixel[n] = pixel;
+                    block->u[n] = iu;
+                    block->v[n] = iv;
+                    block->x[n] = x;
+                    block->y[n] = y;
+                    block->z[n] = z;
+                    n++;
                 }
-                if (!tally(counts, touched, &used, label, max_masks)) {
-                    return BAD_LABEL;
+                for (int k = 0; k < n; k++) {
+                    Py_ssize_t pixel = block->pixel[k];
+                    double z = block->z[k];
+                    float d = depth[pixel];
+                    if (!(d > 0.0) || fabs(z - d) > tolerance) {
+                        continue;
+                    }
+                    seen++;
+                    int64_t raw = label_at(labels, code, labels_t + pixel);
+                    int64_t label = 0 < raw && raw < raw_n ? lut[raw0 + raw] : 0;
+                    if (occluding) {
+                        /* first pass: remember the vertex, keep the nearest superpoint per
+                         * cell */
+                        int64_t c = (block->v[k] / cell) * cells_x + block->u[k] / cell;
+                        point[3 * stored] = block->x[k];
+                        point[3 * stored + 1] = block->y[k];
+                        point[3 * stored + 2] = z;
+                        point_cell[stored] = c;
+                        point_label[stored] = label;
+                        stored++;
+                        if (z < cell_z[c]) {
+                            cell_z[c] = z;
+                            cell_owner[c] = s;
+                        }
+                        continue;
+                    }
+                    if (!tally(counts, touched, &used, label, max_masks)) {
+                        return BAD_LABEL;
+                    }
                 }
             }
             if (occluding) {
