@@ -46,11 +46,16 @@ def _tiny_scene() -> dict[str, Any]:
 
 
 def warm_up() -> None:
-    """Import the segment path and the mask and superpoint plugins, and run the core once on
-    the tiny scene."""
+    """Import the segment path (the preview's renderer included) and the mask and superpoint
+    plugins, and run the core once on the tiny scene."""
+    import cdis_toolkit.render  # noqa: F401 - the preview, on by default
     import cdis_toolkit.segmentation  # noqa: F401
+    import cdis_toolkit.up_axis  # noqa: F401
     from cdis_toolkit.core import CdisParams, segment_scene
+    from cdis_toolkit.native import extension
     from cdis_toolkit.registry import get_registry
+
+    extension("_segmentator")  # the superpoint backends' loops
 
     registry = get_registry()
     for kind in ("masks", "superpoints"):  # what a segment or masks job looks up
