@@ -17,12 +17,17 @@ uses ``numba.prange`` or other numba names gets the ``numba`` module in its glob
 from __future__ import annotations
 
 import sys
+import threading
 from collections.abc import Callable
 from typing import Any, TypeVar
 
 __all__ = ["LazyKernel", "njit", "numba_imported"]
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+_building = threading.RLock()
+"""Held while a dispatcher is built: kernels are first called from several threads at once
+(``core/chunks.py``, the evaluator's readers), and each must be built once."""
 
 
 class LazyKernel:
@@ -39,22 +44,27 @@ class LazyKernel:
         self.__wrapped__ = py_func
 
     def __call__(self, *args: Any) -> Any:
-        return (self._dispatcher or self.dispatcher())(*args)
+        dispatcher = self._dispatcher
+        return (dispatcher if dispatcher is not None else self.dispatcher())(*args)
 
     def dispatcher(self) -> Any:
         """The numba dispatcher (imports numba and builds it once)."""
-        if self._dispatcher is None:
-            import numba
-
-            namespace = self.py_func.__globals__
-            for name in self.py_func.__code__.co_names:
-                value = namespace.get(name)
-                if isinstance(value, LazyKernel):
-                    namespace[name] = value.dispatcher()
-                elif value is None and name == "numba":
-                    namespace[name] = numba
-            self._dispatcher = numba.njit(**self.options)(self.py_func)
+        with _building:
+            if self._dispatcher is None:
+                self._dispatcher = self._build()
         return self._dispatcher
+
+    def _build(self) -> Any:
+        import numba
+
+        namespace = self.py_func.__globals__
+        for name in self.py_func.__code__.co_names:
+            value = namespace.get(name)
+            if isinstance(value, LazyKernel):
+                namespace[name] = value.dispatcher()
+            elif value is None and name == "numba":
+                namespace[name] = numba
+        return numba.njit(**self.options)(self.py_func)
 
     @property
     def built(self) -> bool:

@@ -99,3 +99,28 @@ def _without_no_extension() -> dict[str, str]:
     env = dict(os.environ)
     env.pop("CDIS_NO_EXTENSION", None)
     return env
+
+
+def test_first_calls_from_many_threads_build_one_dispatcher(tmp_path: Path) -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    module = _module(tmp_path, "lazy_kernels_threads", """
+        from cdis_toolkit.jit import njit
+
+        @njit(nogil=True)
+        def plus_one(x):
+            return x + 1
+        """)
+    kernel = module.plus_one
+    built = []
+    build = kernel._build
+
+    def counting_build():
+        built.append(1)
+        return build()
+
+    kernel._build = counting_build
+    with ThreadPoolExecutor(8) as pool:
+        results = list(pool.map(kernel, range(32)))
+    assert results == list(range(1, 33))
+    assert len(built) == 1
