@@ -15,6 +15,10 @@ from pathlib import Path
 
 from cdis_toolkit.errors import InputError
 
+INCOMPLETE_NAME = "INCOMPLETE"
+"""Written by a run into its output folder before it starts, removed when it has finished:
+a folder holding it has partial outputs and is not read as a prediction."""
+
 
 @contextlib.contextmanager
 def atomic_path(target: str | Path) -> Iterator[Path]:

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from scipy import sparse
 
-from cdis_toolkit.atomic import write_bytes, write_text
+from cdis_toolkit.atomic import INCOMPLETE_NAME, write_bytes, write_text
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.evaluation import Protocol, SceneTable, get_protocol, scene_table
 from cdis_toolkit.evaluation.formats import (
@@ -71,9 +71,6 @@ NPZ_FORMAT = "cdis-prediction/1"
 MASK_FOLDER = "pred_mask"
 NPZ_NAME = "prediction.npz"
 PLY_NAME = "instances.ply"
-INCOMPLETE_NAME = "INCOMPLETE"
-"""Written by a run into its output folder before it starts, removed when it has finished:
-a folder holding it has partial outputs and is not read as a prediction."""
 EVALUATION_OUTPUT = "semantic_instance_evaluation.txt"  # the official script's own output
 _NOT_PREDICTIONS = frozenset({EVALUATION_OUTPUT, "gt.txt"})  # text files that are no index
 SCANNETPP_MASK = "mesh_aligned_0.05_mask.txt"

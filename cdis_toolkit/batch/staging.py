@@ -30,9 +30,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO
 
-from cdis_toolkit.atomic import write_text
+from cdis_toolkit.atomic import INCOMPLETE_NAME, write_text
 from cdis_toolkit.errors import CdisError, InputError
-from cdis_toolkit.predictions import INCOMPLETE_NAME
 from cdis_toolkit.scene import CdisWarning
 
 try:
