@@ -22,7 +22,8 @@
  *
  * Arguments are the numba kernels' arguments, in the same order. Arrays must be
  * C-contiguous with the dtypes of the core (checked: TypeError for a wrong dtype, ValueError
- * for a wrong layout or shape); label maps may be of any integer type (uint64 ids above
+ * for a wrong layout or shape); depth maps are float32 metres (with an empty depth_table)
+ * or uint16 raw units (with the table of their metres, see DepthMaps); label maps may be of any integer type (uint64 ids above
  * 2^63 - 1 read as negative, i.e. "no mask"). Indices read from the data are checked where
  * the numba kernels trust them (ValueError instead of a write out of bounds); divisions by
  * zero raise ZeroDivisionError where numba's would. Where numba's behaviour is undefined
@@ -94,12 +95,14 @@ static const char *dtype_name(char kind, Py_ssize_t itemsize) {
     case 'f': return itemsize == 4 ? "float32" : "float64";
     case 'i': return itemsize == 1 ? "int8" : itemsize == 4 ? "int32" : "int64";
     case '?': return "bool";
+    case 'D': return "float32 or uint16";
     default: return "integer";
     }
 }
 
 /* The buffer of ``obj`` as a C-contiguous ``ndim``-d array of ``kind`` (``itemsize`` bytes;
- * kind 'I': any integer type, any size); NULL with an exception set otherwise. */
+ * kind 'I': any integer type, any size; 'D': depth maps, float32 or uint16); NULL with an
+ * exception set otherwise. */
 static Py_buffer *array_arg(Held *held, PyObject *obj, const char *name, char kind,
                             Py_ssize_t itemsize, int ndim, int writable) {
     if (held->count >= MAX_BUFFERS) {
@@ -121,10 +124,12 @@ static Py_buffer *array_arg(Held *held, PyObject *obj, const char *name, char ki
     }
     held->count++;
     char got = format_kind(view->format);
-    int ok = kind == 'I' ? (got == 'i' || got == 'u') &&
-                               (view->itemsize == 1 || view->itemsize == 2 ||
-                                view->itemsize == 4 || view->itemsize == 8)
-                         : got == kind && view->itemsize == itemsize;
+    int ok = kind == 'I'   ? (got == 'i' || got == 'u') &&
+                                 (view->itemsize == 1 || view->itemsize == 2 ||
+                                  view->itemsize == 4 || view->itemsize == 8)
+             : kind == 'D' ? (got == 'f' && view->itemsize == 4) ||
+                                 (got == 'u' && view->itemsize == 2)
+                           : got == kind && view->itemsize == itemsize;
     if (!ok) {
         PyErr_Format(PyExc_TypeError, "%s: %s must be a %s array, not of format '%s'",
                      held->function, name, dtype_name(kind, itemsize),
@@ -202,6 +207,42 @@ static inline const void *label_address(const void *labels, int code, Py_ssize_t
 
 enum { WARP_BLOCK = 128 }; /* pixels or vertices projected ahead of their depth tests */
 
+/* Depth maps as the core takes them: float32 metres, or uint16 raw units with the table of
+ * the metres of every raw value (core/depth.py makes it with the depth reader's own numpy
+ * division, so either form gives the same metres, bit for bit; a lookup, not a division on
+ * the chain of dependent loads). */
+typedef struct {
+    const float *metres;
+    const uint16_t *raw; /* NULL for metres */
+    const float *table;  /* DEPTH_TABLE entries, for raw */
+} DepthMaps;
+
+enum { DEPTH_TABLE = 65536 };
+
+static inline float depth_at(const DepthMaps *maps, Py_ssize_t i) {
+    return maps->raw != NULL ? maps->table[maps->raw[i]] : maps->metres[i];
+}
+
+static inline const void *depth_address(const DepthMaps *maps, Py_ssize_t i) {
+    return maps->raw != NULL ? (const void *)(maps->raw + i) : (const void *)(maps->metres + i);
+}
+
+/* The depth maps of a checked 'D' buffer with the kernel's ``depth_table`` (float32: empty
+ * for float32 metres, one entry per uint16 value for raw maps); 0 with an exception set
+ * when they do not go together. */
+static int depth_maps(Held *held, const Py_buffer *view, const Py_buffer *table,
+                      DepthMaps *maps) {
+    int raw = view->itemsize == 2;
+    if (raw ? length(table) != DEPTH_TABLE : length(table) != 0) {
+        return fail(held, raw ? "uint16 depths need a depth_table of 65536 metres"
+                              : "float32 depths take an empty depth_table");
+    }
+    maps->metres = raw ? NULL : (const float *)view->buf;
+    maps->raw = raw ? (const uint16_t *)view->buf : NULL;
+    maps->table = (const float *)table->buf;
+    return 1;
+}
+
 static int label_code(const Py_buffer *view) {
     int size = (int)view->itemsize;
     return format_kind(view->format) == 'u' ? -size : size;
@@ -252,7 +293,7 @@ static PyObject *finish(Held *held, int status, const char *bad) {
  * Tracking (core/tracking.py). */
 
 typedef struct {
-    const float *depths;
+    DepthMaps depths;
     const void *labels;
     int code;
     const int32_t *lut;
@@ -295,8 +336,8 @@ static int histogram_pairs(const HistogramJob *job, Py_ssize_t first, Py_ssize_t
         int32_t *hist = job->hist + job->hist_offsets[p];
         int64_t raw_t0 = job->raw_offsets[t], raw_tn = job->raw_offsets[t + 1] - raw_t0;
         int64_t raw_p0 = job->raw_offsets[tp], raw_pn = job->raw_offsets[tp + 1] - raw_p0;
-        const float *depth_t = job->depths + t * job->frame_pixels;
-        const float *depth_p = job->depths + tp * job->frame_pixels;
+        const DepthMaps *depths = &job->depths;
+        const Py_ssize_t depth_t = t * job->frame_pixels, depth_p = tp * job->frame_pixels;
         Py_ssize_t labels_t = t * job->frame_pixels, labels_p = tp * job->frame_pixels;
         for (Py_ssize_t y = 0; y < height; y += stride) {
             double ry = ((double)y - cy) / fy;
@@ -308,7 +349,7 @@ static int histogram_pairs(const HistogramJob *job, Py_ssize_t first, Py_ssize_t
                                                                   : width;
                 int n = 0;
                 for (Py_ssize_t x = x0; x < end; x += stride) {
-                    float d = depth_t[y * width + x];
+                    float d = depth_at(depths, depth_t + y * width + x);
                     if (!(d > 0.0)) {
                         continue;
                     }
@@ -328,7 +369,7 @@ static int histogram_pairs(const HistogramJob *job, Py_ssize_t first, Py_ssize_t
                         continue;
                     }
                     Py_ssize_t landing = (Py_ssize_t)v * width + (Py_ssize_t)u;
-                    PREFETCH(depth_p + landing);
+                    PREFETCH(depth_address(depths, depth_p + landing));
                     PREFETCH(label_address(labels, code, labels_p + landing));
                     warp->source[n] = y * width + x;
                     warp->landing[n] = landing;
@@ -337,7 +378,7 @@ static int histogram_pairs(const HistogramJob *job, Py_ssize_t first, Py_ssize_t
                 }
                 for (int k = 0; k < n; k++) {
                     Py_ssize_t landing = warp->landing[k];
-                    float dq = depth_p[landing];
+                    float dq = depth_at(depths, depth_p + landing);
                     if (!(dq > 0.0) || fabs(warp->z[k] - dq) > tolerance) {
                         continue;
                     }
@@ -357,22 +398,25 @@ static int histogram_pairs(const HistogramJob *job, Py_ssize_t first, Py_ssize_t
 }
 
 static PyObject *histograms(PyObject *self, PyObject *args) {
-    PyObject *o_depths, *o_labels, *o_lut, *o_raw, *o_counts, *o_transforms, *o_t, *o_tp;
+    PyObject *o_depths, *o_table, *o_labels, *o_lut, *o_raw, *o_counts, *o_transforms, *o_t;
+    PyObject *o_tp;
     PyObject *o_offsets, *o_hist;
     long long stride, first, last;
     HistogramJob job;
     Held held = {.count = 0, .function = "histograms"};
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOLdddddLLO:histograms", &o_depths, &o_labels, &o_lut,
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOLdddddLLO:histograms", &o_depths, &o_table,
+                          &o_labels, &o_lut,
                           &o_raw, &o_counts, &o_transforms, &o_t, &o_tp, &o_offsets, &stride,
                           &job.tolerance, &job.fx, &job.fy, &job.cx, &job.cy, &first, &last,
                           &o_hist)) {
         return NULL;
     }
-    Py_buffer *depths, *labels, *lut, *raw, *counts, *transforms, *pair_t, *pair_tp;
+    Py_buffer *depths, *table, *labels, *lut, *raw, *counts, *transforms, *pair_t, *pair_tp;
     Py_buffer *offsets, *hist;
     const ArraySpec specs[] = {
-        {o_depths, &depths, "depths", 'f', 4, 3, 0},
+        {o_depths, &depths, "depths", 'D', 0, 3, 0},
+        {o_table, &table, "depth_table", 'f', 4, 1, 0},
         {o_labels, &labels, "labels", 'I', 0, 3, 0},
         {o_lut, &lut, "lut", 'i', 4, 1, 0},
         {o_raw, &raw, "raw_offsets", 'i', 8, 1, 0},
@@ -391,7 +435,9 @@ static PyObject *histograms(PyObject *self, PyObject *args) {
     job.width = depths->shape[2];
     job.frame_pixels = job.height * job.width;
     int ok = 1;
-    if (memcmp(labels->shape, depths->shape, 3 * sizeof(Py_ssize_t)) != 0) {
+    if (!depth_maps(&held, depths, table, &job.depths)) {
+        ok = 0;
+    } else if (memcmp(labels->shape, depths->shape, 3 * sizeof(Py_ssize_t)) != 0) {
         ok = fail(&held, "labels and depths differ in shape");
     } else if (length(counts) != frames || length(raw) != frames + 1) {
         ok = fail(&held, "counts / raw_offsets do not match the frames");
@@ -423,7 +469,6 @@ static PyObject *histograms(PyObject *self, PyObject *args) {
         release_all(&held);
         return NULL;
     }
-    job.depths = (const float *)depths->buf;
     job.labels = labels->buf;
     job.code = label_code(labels);
     job.lut = (const int32_t *)lut->buf;
@@ -938,7 +983,7 @@ static PyObject *opportunities(PyObject *self, PyObject *args) {
 typedef struct {
     const double *vertices, *centres, *radii, *planes, *world_to_camera;
     const int64_t *first_vertex, *raw_offsets, *frames;
-    const float *depths;
+    DepthMaps depths;
     const void *labels;
     int code;
     const int32_t *lut;
@@ -1099,7 +1144,8 @@ static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_
         int64_t t = job->frames[b];
         const double *m = job->world_to_camera + 16 * t;
         int64_t raw0 = job->raw_offsets[t], raw_n = job->raw_offsets[t + 1] - raw0;
-        const float *depth = job->depths + t * height * width;
+        const DepthMaps *depths = &job->depths;
+        const Py_ssize_t depth = t * height * width;
         Py_ssize_t labels_t = t * height * width;
         for (int64_t c = 0; c < num_cells; c++) {
             cell_z[c] = INFINITY;
@@ -1151,7 +1197,7 @@ static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_
                     }
                     Py_ssize_t iu = (Py_ssize_t)u, iv = (Py_ssize_t)v;
                     Py_ssize_t pixel = iv * width + iu;
-                    PREFETCH(depth + pixel);
+                    PREFETCH(depth_address(depths, depth + pixel));
                     PREFETCH(label_address(labels, code, labels_t + pixel));
                     block->pixel[n] = pixel;
                     block->u[n] = iu;
@@ -1164,7 +1210,7 @@ static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_
                 for (int k = 0; k < n; k++) {
                     Py_ssize_t pixel = block->pixel[k];
                     double z = block->z[k];
-                    float d = depth[pixel];
+                    float d = depth_at(depths, depth + pixel);
                     if (!(d > 0.0) || fabs(z - d) > tolerance) {
                         continue;
                     }
@@ -1245,23 +1291,23 @@ static int output_shape(Py_buffer *const *outputs, Py_ssize_t rows, Py_ssize_t c
 }
 
 static PyObject *footprints(PyObject *self, PyObject *args) {
-    PyObject *o_vertices, *o_first_vertex, *o_centres, *o_radii, *o_planes, *o_depths;
+    PyObject *o_vertices, *o_first_vertex, *o_centres, *o_radii, *o_planes, *o_depths, *o_table;
     PyObject *o_labels, *o_lut, *o_raw, *o_w2c, *o_frames, *o_label, *o_count, *o_visible;
     PyObject *o_whole;
     long long max_masks, cell, least, first, last;
     FootprintJob job;
     Held held = {.count = 0, .function = "footprints"};
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOLOOddLLdddddLLOOOO:footprints", &o_vertices,
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOLOOddLLdddddLLOOOO:footprints", &o_vertices,
                           &o_first_vertex, &o_centres, &o_radii, &o_planes, &o_depths,
-                          &o_labels, &o_lut, &o_raw, &max_masks, &o_w2c, &o_frames,
+                          &o_table, &o_labels, &o_lut, &o_raw, &max_masks, &o_w2c, &o_frames,
                           &job.tolerance, &job.occlusion, &cell, &least, &job.parallel,
                           &job.fx, &job.fy, &job.cx, &job.cy, &first, &last, &o_label,
                           &o_count, &o_visible, &o_whole)) {
         return NULL;
     }
-    Py_buffer *vertices, *first_vertex, *centres, *radii, *planes, *depths, *labels, *lut;
-    Py_buffer *raw, *w2c, *frames;
+    Py_buffer *vertices, *first_vertex, *centres, *radii, *planes, *depths, *table, *labels;
+    Py_buffer *lut, *raw, *w2c, *frames;
     Py_buffer *outputs[4];
     const ArraySpec specs[] = {
         {o_vertices, &vertices, "vertices", 'f', 8, 2, 0},
@@ -1269,7 +1315,8 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
         {o_centres, &centres, "centres", 'f', 8, 2, 0},
         {o_radii, &radii, "radii", 'f', 8, 1, 0},
         {o_planes, &planes, "planes", 'f', 8, 2, 0},
-        {o_depths, &depths, "depths", 'f', 4, 3, 0},
+        {o_depths, &depths, "depths", 'D', 0, 3, 0},
+        {o_table, &table, "depth_table", 'f', 4, 1, 0},
         {o_labels, &labels, "labels", 'I', 0, 3, 0},
         {o_lut, &lut, "lut", 'i', 4, 1, 0},
         {o_raw, &raw, "raw_offsets", 'i', 8, 1, 0},
@@ -1297,6 +1344,8 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
         ok = fail(&held, "centres / radii must have one row per superpoint (Sx3, S)");
     } else if (planes->shape[1] != 4 || (occluding && planes->shape[0] < num_superpoints)) {
         ok = fail(&held, "planes must be Sx4 (or 0x4 without occlusion)");
+    } else if (!depth_maps(&held, depths, table, &job.depths)) {
+        ok = 0;
     } else if (memcmp(labels->shape, depths->shape, 3 * sizeof(Py_ssize_t)) != 0) {
         ok = fail(&held, "labels and depths differ in shape");
     } else if (w2c->shape[1] != 4 || w2c->shape[2] != 4) {
@@ -1331,7 +1380,6 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
     job.centres = (const double *)centres->buf;
     job.radii = (const double *)radii->buf;
     job.planes = (const double *)planes->buf;
-    job.depths = (const float *)depths->buf;
     job.labels = labels->buf;
     job.code = label_code(labels);
     job.lut = (const int32_t *)lut->buf;
@@ -1648,7 +1696,8 @@ static PyObject *consecutive(PyObject *self, PyObject *args) {
 
 static PyMethodDef methods[] = {
     {"histograms", histograms, METH_VARARGS,
-     "histograms(depths, labels, lut, raw_offsets, counts, transforms, pair_t, pair_tp, "
+     "histograms(depths, depth_table, labels, lut, raw_offsets, counts, transforms, pair_t, "
+     "pair_tp, "
      "hist_offsets, stride, tolerance, fx, fy, cx, cy, first, last, hist): "
      "cdis_toolkit.core.tracking._histograms."},
     {"match", match, METH_VARARGS,
@@ -1664,7 +1713,8 @@ static PyMethodDef methods[] = {
      "opportunities(c_indptr, c_indices, p_indptr, p_indices, s_indptr, s_indices, "
      "num_superpoints, out): cdis_toolkit.core.merging._opportunities into out."},
     {"footprints", footprints, METH_VARARGS,
-     "footprints(vertices, first_vertex, centres, radii, planes, depths, labels, lut, "
+     "footprints(vertices, first_vertex, centres, radii, planes, depths, depth_table, labels, "
+     "lut, "
      "raw_offsets, max_masks, world_to_camera, frames, tolerance, occlusion, cell, least, "
      "parallel, fx, fy, cx, cy, first, last, best_label, best_count, visible, whole): "
      "cdis_toolkit.core.association._footprints."},

@@ -110,7 +110,8 @@ class Frame:
 
     ``color()`` returns uint8 HxWx3 RGB, ``depth()`` float32 HxW metres (0 = invalid); both
     read their files on each call, so holding many frames costs no memory. ``depth(out)``
-    writes the metres into ``out`` (float32 HxW, e.g. a frame of a T x H x W array) instead.
+    writes the metres into ``out`` (float32 HxW, e.g. a frame of a T x H x W array) instead,
+    or the raw units into a uint16 ``out`` (metres = raw / the scene's ``depth_scale``).
     """
 
     id: str
@@ -235,7 +236,8 @@ def read_depth(path: Path, depth_scale: float, intrinsics: Intrinsics | None = N
                out: np.ndarray | None = None) -> np.ndarray:
     """Read a uint16 depth PNG as float32 metres (0 = invalid); its size must match
     ``intrinsics``. With ``out`` (float32 HxW) the metres are written there, with no
-    temporary, and ``out`` is returned."""
+    temporary, and ``out`` is returned; a uint16 ``out`` receives the raw units instead
+    (metres = raw / ``depth_scale``, as :mod:`cdis_toolkit.core.depth` reads them)."""
     image = read_image(path, cv2.IMREAD_UNCHANGED, "depth image")
     if image.dtype != np.uint16 or image.ndim != 2:
         channels = "" if image.ndim == 2 else f"{image.shape[2]}-channel "
@@ -247,6 +249,9 @@ def read_depth(path: Path, depth_scale: float, intrinsics: Intrinsics | None = N
     if out.shape != image.shape:
         raise InputError(f"depth image is {image.shape[1]}x{image.shape[0]} but "
                          f"{out.shape[1]}x{out.shape[0]} was expected", path)
+    if out.dtype == np.uint16:
+        out[...] = image
+        return out
     # the same float32 quotient as above: uint16 -> float32 is exact
     return np.divide(image, np.float32(depth_scale), out=out, dtype=np.float32)
 

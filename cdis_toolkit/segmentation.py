@@ -176,6 +176,10 @@ LABEL_DTYPE = np.uint16
 """The label maps handed to the core: every mask id fits (at most ``MAX_LABEL`` = 65535 per
 frame, the 16-bit PNG of a label map), at half the memory of int32 (184 MB less for 300
 frames at 640 x 480)."""
+DEPTH_DTYPE = np.uint16
+"""The depth maps handed to the core: the depth PNGs' raw units, with the scene's
+``depth_scale`` (:mod:`cdis_toolkit.core.depth`; the same results as float32 metres, at
+half the memory: 184 MB less for 300 frames at 640 x 480, and no conversion pass)."""
 
 
 class _Resampler:
@@ -326,7 +330,8 @@ def _label_map_job(scene: Scene, provider: Any, cache_dir: Path | None,
 
 
 def _depth_job(scene: Scene, out: np.ndarray) -> Callable[[int], None]:
-    """Decoding job: the depth map of frame ``index`` in metres, into ``out[index]``."""
+    """Decoding job: the depth map of frame ``index`` into ``out[index]`` (in the units of
+    ``out``'s dtype: :data:`DEPTH_DTYPE` keeps the PNG's raw units)."""
 
     def job(index: int) -> None:
         scene.frames[index].depth(out[index])
@@ -538,7 +543,7 @@ def _open(scene_dir: Path, out: Path, config: SegmentConfig) -> _Opened:
                          scene_dir / "pose")
     k, frames = scene.depth_intrinsics, len(scene.frames)
     label_maps = np.zeros((frames, k.height, k.width), dtype=LABEL_DTYPE)
-    depths = np.zeros((frames, k.height, k.width), dtype=np.float32)
+    depths = np.zeros((frames, k.height, k.width), dtype=DEPTH_DTYPE)
     cache_dir = None if masks_name == PRECOMPUTED else out / f"masks-{masks_name}"
     from cdis_toolkit.core.chunks import thread_count
 
@@ -676,7 +681,8 @@ def _segment(opened: _Opened, scene_dir: Path, out: Path, config: SegmentConfig,
 
     progress.note("CDIS core ...")
     result = segment_scene(opened.depths, poses, scene.depth_intrinsics, opened.label_maps,
-                           mesh.vertices, segments, config.params)
+                           mesh.vertices, segments, config.params,
+                           depth_scale=scene.depth_scale)
     del opened.depths, opened.label_maps
     progress.detail("core: " + ", ".join(f"{stage} {result.timings[stage]:.2f} s"
                                          for stage in STAGES))

@@ -21,6 +21,7 @@ import scipy.sparse as sp
 from cdis_toolkit import raster
 from cdis_toolkit.core import CdisParams, association, merging, segment_scene, tracking
 from cdis_toolkit.core import labels as labels_module
+from cdis_toolkit.core.depth import depth_table
 from cdis_toolkit.core.labels import _grid_max, index_labels
 from cdis_toolkit.core.tracking import frame_pairs
 from tests.core_fixtures import K, rendered_scene
@@ -29,6 +30,9 @@ try:  # ImportError, not only ModuleNotFoundError: CDIS_NO_EXTENSION=1 refuses t
     kernels = importlib.import_module("cdis_toolkit._kernels")
 except ImportError as error:
     pytest.skip(f"the C extension is not available: {error}", allow_module_level=True)
+
+
+NO_TABLE = depth_table(0.0)  # float32 metres: no table
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> None:
@@ -67,6 +71,14 @@ def _frames(rng: np.random.Generator, frames: int, height: int, width: int,
     return depths, np.ascontiguousarray(labels.astype(dtype))
 
 
+def _as_raw(depths: np.ndarray, scale: float = 1000.0) -> tuple[np.ndarray, np.ndarray]:
+    """uint16 raw units of ``depths`` (NaN and holes 0) and the float32 metres they read as
+    (the reader's np.divide)."""
+    raw = np.nan_to_num(np.round(depths * scale), nan=0.0).clip(0, 65535).astype(np.uint16)
+    return raw, np.divide(raw, np.float32(scale), dtype=np.float32)
+
+
+@pytest.mark.parametrize("raw_depth", [False, True])
 @pytest.mark.parametrize(("frames", "height", "width", "stride", "dtype", "tolerance"), [
     (3, 12, 17, 1, np.int32, 0.05),
     (5, 30, 40, 2, np.uint16, 0.05),
@@ -74,9 +86,15 @@ def _frames(rng: np.random.Generator, frames: int, height: int, width: int,
     (2, 0, 5, 1, np.int32, 0.05),
 ])
 def test_histograms_equal_numba(frames: int, height: int, width: int, stride: int,
-                                dtype: type, tolerance: float) -> None:
+                                dtype: type, tolerance: float, raw_depth: bool) -> None:
     rng = np.random.default_rng(frames * 100 + width)
     depths, labels = _frames(rng, frames, height, width, dtype)
+    runs = [(tracking._histograms, depths, NO_TABLE), (kernels.histograms, depths, NO_TABLE)]
+    if raw_depth:  # uint16 units in both kernels, and the metres they stand for in C
+        raw, metres = _as_raw(depths)
+        runs = [(tracking._histograms, raw, depth_table(1000.0)),
+                (kernels.histograms, raw, depth_table(1000.0)),
+                (kernels.histograms, metres, NO_TABLE)]
     params = CdisParams(pixel_stride=stride, min_mask_pixels=1, min_match_pixels=1)
     frame_labels = index_labels(labels, params)
     pair_t, pair_tp = np.repeat(np.arange(frames), frames), np.tile(np.arange(frames), frames)
@@ -87,15 +105,16 @@ def test_histograms_equal_numba(frames: int, height: int, width: int, stride: in
     poses = _poses(rng, frames)
     transforms = np.ascontiguousarray(np.linalg.inv(poses)[pair_tp] @ poses[pair_t])
     results = []
-    for kernel in (tracking._histograms, kernels.histograms):
+    for kernel, maps, scale in runs:
         hist = np.zeros(offsets[-1], dtype=np.int32)
         # two calls on two ranges, as for_chunks makes them
         for first, last in ((0, len(pair_t) // 2), (len(pair_t) // 2, len(pair_t))):
-            kernel(depths, labels, frame_labels.lut, frame_labels.raw_offsets, counts,
+            kernel(maps, scale, labels, frame_labels.lut, frame_labels.raw_offsets, counts,
                    transforms, pair_t, pair_tp, offsets, stride, tolerance, 30.0, 31.0,
                    width / 2 - 0.5, height / 2 - 0.5, first, last, hist)
         results.append(hist)
-    _same(*results)
+    for other in results[1:]:
+        _same(results[0], other)
     if height:
         assert results[1].sum() > 0
 
@@ -304,7 +323,8 @@ def _footprint_args(rng: np.random.Generator, frames: int, height: int, width: i
 
 
 def _run_footprints(kernel, args: dict, frames: np.ndarray, tolerance: float,
-                    occlusion: float, cell: int, least: int, ranges) -> list[np.ndarray]:
+                    occlusion: float, cell: int, least: int, ranges,
+                    table: np.ndarray | None = None) -> list[np.ndarray]:
     """best_label, best_count, visible, whole (filled with -7 where nothing is written)."""
     shape = (len(frames), len(args["first"]) - 1)
     out = [np.full(shape, -7, dtype=np.int32) for _ in range(3)]
@@ -312,7 +332,7 @@ def _run_footprints(kernel, args: dict, frames: np.ndarray, tolerance: float,
     planes = args["planes"] if occlusion > 0 else np.zeros((0, 4))
     for first, last in ranges:
         kernel(args["grouped"], args["first"], args["centres"], args["radii"], planes,
-               args["depths"], args["labels"], args["lut"], args["raw_offsets"],
+               args["depths"], NO_TABLE if table is None else table, args["labels"], args["lut"], args["raw_offsets"],
                args["max_masks"], args["world_to_camera"], frames, tolerance, occlusion, cell,
                least, association._PARALLEL, args["fx"], args["fy"], args["cx"], args["cy"],
                first, last, *out)
@@ -342,6 +362,15 @@ def test_footprints_equal_numba(frames: int, height: int, width: int, superpoint
                for kernel in (association._footprints, kernels.footprints)]
     for a, b in zip(*results, strict=True):
         _same(a, b)
+    # uint16 raw depths with a scale (both kernels) give what their metres give
+    raw, metres = _as_raw(args["depths"])
+    as_metres = _run_footprints(kernels.footprints, {**args, "depths": metres}, batch,
+                                tolerance, occlusion, cell, least, ranges)
+    for kernel in (association._footprints, kernels.footprints):
+        from_raw = _run_footprints(kernel, {**args, "depths": raw}, batch, tolerance, occlusion,
+                                   cell, least, ranges, depth_table(1000.0))
+        for a, b in zip(as_metres, from_raw, strict=True):
+            _same(a, b)
     if height and superpoints and frames:
         visible, whole = results[1][2], results[1][3]
         assert (visible > 0).any() and (results[1][0] > 0).any()
@@ -373,7 +402,8 @@ def test_footprints_occlusion_hides_and_ties_go_to_the_lower_mask() -> None:
         for kernel in (association._footprints, kernels.footprints):
             out = [np.zeros((1, 2), dtype=np.int32) for _ in range(3)]
             out.append(np.zeros((1, 2), dtype=np.int8))
-            kernel(grouped, first, centres, radii, planes, depths, labels, lut, raw_offsets,
+            kernel(grouped, first, centres, radii, planes, depths, NO_TABLE, labels, lut,
+                   raw_offsets,
                    2, np.eye(4)[None], frames, 10.0, occlusion, 4, 1, association._PARALLEL,
                    40.0, 40.0, 4.0, 4.0, 0, 1, *out)
             results.append(out)
@@ -405,8 +435,11 @@ def test_footprints_bad_arguments_raise() -> None:
     bad = dict(args, lut=np.full_like(args["lut"], args["max_masks"] + 1))
     with pytest.raises(ValueError, match="lut entry"):
         run(kernels.footprints, bad, frames, 10.0, 0.0, 2, 1, ((0, 2),))
-    with pytest.raises(TypeError, match="depths must be a float32 array"):
+    with pytest.raises(TypeError, match="depths must be a float32 or uint16 array"):
         run(kernels.footprints, dict(args, depths=args["depths"].astype(np.float64)), frames,
+            0.05, 0.0, 2, 3, ((0, 2),))
+    with pytest.raises(ValueError, match="need a depth_table of 65536"):
+        run(kernels.footprints, dict(args, depths=_as_raw(args["depths"])[0]), frames,
             0.05, 0.0, 2, 3, ((0, 2),))
     with pytest.raises(ValueError, match="planes"):
         run(kernels.footprints, dict(args, planes=np.zeros((0, 4))), frames, 0.05, 0.005, 2,
@@ -534,21 +567,27 @@ def test_wrong_dtype_layout_shape_and_indices_raise() -> None:
                       0.2, 1, np.array([-1, 9, -1, -1]), np.full(4, -1), 0)
 
     depths = np.ones((2, 4, 4), dtype=np.float32)
-    args = [depths, labels, np.zeros(3, dtype=np.int32), raw_offsets, counts,
+    args = [depths, NO_TABLE, labels, np.zeros(3, dtype=np.int32), raw_offsets, counts,
             np.repeat(np.eye(4)[None], 1, axis=0), np.array([1]), np.array([0]),
             np.array([0, 4]), 1, 0.1, 4.0, 4.0, 2.0, 2.0, 0, 1, hist.copy()]
     kernels.histograms(*args)  # valid
     bad_lut = list(args)
-    bad_lut[2] = np.array([0, 7, 0], dtype=np.int32)  # compact id 7 in a frame of 1 mask
-    bad_lut[1] = np.ones((2, 4, 4), dtype=np.int32)
+    bad_lut[3] = np.array([0, 7, 0], dtype=np.int32)  # compact id 7 in a frame of 1 mask
+    bad_lut[2] = np.ones((2, 4, 4), dtype=np.int32)
     with pytest.raises(ValueError, match="lut entry"):
         kernels.histograms(*bad_lut)
     wrong_depth = list(args)
     wrong_depth[0] = depths.astype(np.float64)
-    with pytest.raises(TypeError, match="depths must be a float32 array"):
+    with pytest.raises(TypeError, match="depths must be a float32 or uint16 array"):
         kernels.histograms(*wrong_depth)
+    for dtype, table, message in ((np.uint16, NO_TABLE, "need a depth_table of 65536"),
+                                  (np.float32, depth_table(1000.0), "take an empty depth_table")):
+        mismatched = list(args)
+        mismatched[0], mismatched[1] = depths.astype(dtype), table
+        with pytest.raises(ValueError, match=message):
+            kernels.histograms(*mismatched)
     wrong_pairs = list(args)
-    wrong_pairs[16] = 2
+    wrong_pairs[17] = 2
     with pytest.raises(ValueError, match="first..last"):
         kernels.histograms(*wrong_pairs)
 
@@ -598,6 +637,35 @@ def test_segment_scene_is_identical_without_the_extension(monkeypatch, occlusion
     _same(with_c.superpoint_instances, without.superpoint_instances)
     assert with_c.counts == without.counts
     assert with_c.counts["tracks"] > 0 and (with_c.instance_ids >= 0).any()
+
+
+@pytest.mark.parametrize("extension", [True, False])
+def test_segment_scene_on_raw_depth_equals_metres(monkeypatch, extension: bool) -> None:
+    scene = rendered_scene(frames=6)
+    raw, metres = _as_raw(scene["depths"])
+    params = CdisParams(pixel_stride=2, min_mask_pixels=10, min_match_pixels=4,
+                        min_instance_vertices=10)
+    if not extension:
+        for module in (tracking, labels_module, merging, association):
+            monkeypatch.setattr(module, "_compiled", None)
+    from_metres = segment_scene(metres, scene["poses"], K, scene["labels"], scene["vertices"],
+                                scene["superpoints"], params)
+    from_raw = segment_scene(raw, scene["poses"], K, scene["labels"], scene["vertices"],
+                             scene["superpoints"], params, depth_scale=1000.0)
+    _same(from_metres.instance_ids, from_raw.instance_ids)
+    _same(from_metres.scores, from_raw.scores)
+    assert from_metres.counts == from_raw.counts and (from_raw.instance_ids >= 0).any()
+
+
+def test_segment_scene_refuses_a_depth_scale_it_cannot_use() -> None:
+    from cdis_toolkit.errors import InputError
+
+    scene = rendered_scene(frames=2)
+    args = (scene["poses"], K, scene["labels"], scene["vertices"], scene["superpoints"])
+    with pytest.raises(InputError, match="for uint16 raw depth maps"):
+        segment_scene(scene["depths"], *args, depth_scale=1000.0)
+    with pytest.raises(InputError, match="positive number"):
+        segment_scene(_as_raw(scene["depths"])[0], *args, depth_scale=0.0)
 
 
 def test_cdis_no_extension_disables_the_extension() -> None:

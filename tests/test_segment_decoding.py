@@ -154,14 +154,17 @@ def test_the_core_gets_the_frames_a_serial_read_gives_in_run_json_stages(
     given: dict[str, np.ndarray] = {}
     core = pipeline.segment_scene
 
-    def recording(depths, poses, intrinsics, label_maps, *rest):  # type: ignore[no-untyped-def]
-        given.update(depths=depths.copy(), label_maps=label_maps.copy())
-        return core(depths, poses, intrinsics, label_maps, *rest)
+    def recording(depths, poses, intrinsics, label_maps, *rest, depth_scale=None):  # type: ignore[no-untyped-def]
+        given.update(depths=depths.copy(), label_maps=label_maps.copy(), scale=depth_scale)
+        return core(depths, poses, intrinsics, label_maps, *rest, depth_scale=depth_scale)
 
     monkeypatch.setattr(pipeline, "segment_scene", recording)
     segment_scene_dir(scene_dir, tmp_path / "out", CONFIG)
     scene = read_scene(scene_dir)
-    assert given["depths"].tobytes() == np.stack([f.depth() for f in scene.frames]).tobytes()
+    # the raw units of the PNGs, with the scale that makes them the metres a read gives
+    assert given["depths"].dtype == np.uint16 and given["scale"] == scene.depth_scale
+    metres = np.divide(given["depths"], np.float32(given["scale"]), dtype=np.float32)
+    assert metres.tobytes() == np.stack([f.depth() for f in scene.frames]).tobytes()
     assert np.array_equal(given["label_maps"], np.stack(
         [read_label_map(scene_dir / "masks" / f"{f.id}.png") for f in scene.frames]))
     record = json.loads((tmp_path / "out" / "run.json").read_text())

@@ -27,11 +27,13 @@ _SIZE = 32  # pixels of the made-up frames (square)
 
 def _tiny_scene() -> dict[str, Any]:
     from cdis_toolkit.scene import Intrinsics
-    from cdis_toolkit.segmentation import LABEL_DTYPE  # the dtypes a real run hands the core
+
+    # the dtypes a real run hands the core
+    from cdis_toolkit.segmentation import DEPTH_DTYPE, LABEL_DTYPE
 
     intrinsics = Intrinsics(fx=30.0, fy=30.0, cx=_SIZE / 2 - 0.5, cy=_SIZE / 2 - 0.5,
                             width=_SIZE, height=_SIZE)
-    depths = np.full((2, _SIZE, _SIZE), 2.0, dtype=np.float32)
+    depths = np.full((2, _SIZE, _SIZE), 2000, dtype=DEPTH_DTYPE)  # 2 m in millimetres
     labels = np.zeros((2, _SIZE, _SIZE), dtype=LABEL_DTYPE)
     labels[:, 4:28, 2:15] = 1
     labels[:, 4:28, 17:30] = 2
@@ -41,7 +43,7 @@ def _tiny_scene() -> dict[str, Any]:
     x, y = np.meshgrid(grid, grid)
     vertices = np.column_stack([x.ravel(), y.ravel(), np.full(x.size, 2.0)])
     superpoints = (x.ravel() > 0).astype(np.int64) + 2 * (y.ravel() > 0)
-    return {"depths": depths, "poses": poses, "intrinsics": intrinsics, "label_maps": labels,
+    return {"depths": depths, "depth_scale": 1000.0, "poses": poses, "intrinsics": intrinsics, "label_maps": labels,
             "vertices": vertices, "superpoints": superpoints}
 
 

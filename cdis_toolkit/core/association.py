@@ -44,6 +44,7 @@ import numpy as np
 
 from cdis_toolkit.core.chunks import for_chunks
 from cdis_toolkit.core.completion import touching_superpoints
+from cdis_toolkit.core.depth import DEPTH_DTYPES, depth_table, metres
 from cdis_toolkit.core.labels import FrameLabels
 from cdis_toolkit.core.params import CdisParams
 from cdis_toolkit.jit import njit
@@ -91,8 +92,8 @@ class Associations:
 
 @njit(cache=True, nogil=True)
 def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndarray,
-                radii: np.ndarray, planes: np.ndarray, depths: np.ndarray, labels: np.ndarray,
-                lut: np.ndarray, raw_offsets: np.ndarray, max_masks: int,
+                radii: np.ndarray, planes: np.ndarray, depths: np.ndarray,
+                depth_table: np.ndarray, labels: np.ndarray, lut: np.ndarray, raw_offsets: np.ndarray, max_masks: int,
                 world_to_camera: np.ndarray, frames: np.ndarray, tolerance: float,
                 occlusion: float, cell: int, least: int, parallel: float, fx: float, fy: float, cx: float, cy: float,
                 first: int, last: int, best_label: np.ndarray, best_count: np.ndarray,
@@ -163,7 +164,7 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
                 if v < 0 or v >= height:
                     continue
                 iu, iv = int(u), int(v)
-                d = depths[t, iv, iu]
+                d = metres(depths, depth_table, t, iv, iu)
                 if not d > 0.0 or abs(z - d) > tolerance:
                     continue
                 seen += 1
@@ -311,12 +312,13 @@ def _superpoint_planes(grouped: np.ndarray, first: np.ndarray, centres: np.ndarr
 
 def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_superpoints: int,
                           depths: np.ndarray, labels: np.ndarray, frame_labels: FrameLabels,
-                          poses: np.ndarray, intrinsics: Intrinsics,
-                          params: CdisParams) -> Associations:
+                          poses: np.ndarray, intrinsics: Intrinsics, params: CdisParams,
+                          depth_scale: float = 0.0) -> Associations:
     """A_t(s) for every frame and superpoint (see the module docstring).
 
     ``vertices`` float Nx3 world metres, ``superpoints`` int N (0..S-1), ``depths`` float32
-    TxHxW metres, ``labels`` integer TxHxW, ``poses`` Tx4x4 camera-to-world.
+    TxHxW metres (or uint16 raw units with ``depth_scale`` > 0,
+    :mod:`cdis_toolkit.core.depth`), ``labels`` integer TxHxW, ``poses`` Tx4x4 camera-to-world.
     """
     frames_total = frame_labels.num_frames
     world_to_camera = np.ascontiguousarray(np.linalg.inv(poses))
@@ -329,10 +331,12 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
               else np.zeros((0, 4)))
     least = max(1, params.min_visible_vertices)
     native = (_compiled is not None and grouped.dtype == np.float64
-              and world_to_camera.dtype == np.float64 and depths.dtype == np.float32
+              and world_to_camera.dtype == np.float64 and depths.dtype in DEPTH_DTYPES
+              and (depths.dtype == np.uint16) == (depth_scale > 0)
               and labels.dtype.kind in "iu" and depths.flags.c_contiguous
               and labels.flags.c_contiguous)  # other layouts: numba compiles them
     kernel = _compiled.footprints if native else _footprints
+    table = depth_table(depth_scale)
     opened = np.zeros(num_superpoints, dtype=bool)  # seen with a footprint of its own
     pieces: list[tuple[np.ndarray, ...]] = []
     seen_pieces: list[tuple[np.ndarray, np.ndarray]] = []
@@ -345,7 +349,7 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
         def batch_rows(a: int, b: int, frames: np.ndarray = frames, label: np.ndarray = label,
                        count: np.ndarray = count, visible: np.ndarray = visible,
                        whole: np.ndarray = whole) -> None:
-            kernel(grouped, first, centres, radii, planes, depths, labels,
+            kernel(grouped, first, centres, radii, planes, depths, table, labels,
                    frame_labels.lut, frame_labels.raw_offsets, max_masks, world_to_camera,
                    frames, float(params.visibility_tolerance), occlusion, cell,
                    least, _PARALLEL,

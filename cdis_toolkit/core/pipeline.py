@@ -22,6 +22,7 @@ import scipy.sparse as sp
 from cdis_toolkit.core.association import Associations, associate_superpoints
 from cdis_toolkit.core.completion import complete_unseen, touching_superpoints
 from cdis_toolkit.core.consolidation import Consolidated, consolidate, honour_splits, vote
+from cdis_toolkit.core.depth import checked_depth_scale
 from cdis_toolkit.core.labels import FrameLabels, index_labels
 from cdis_toolkit.core.merging import (
     consistent_counts,
@@ -77,8 +78,9 @@ def _stack(values: np.ndarray | Sequence[np.ndarray], name: str) -> np.ndarray:
 
 def _check_inputs(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
                   intrinsics: Intrinsics, label_maps: np.ndarray | Sequence[np.ndarray],
-                  vertices: np.ndarray, superpoints: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                  vertices: np.ndarray, superpoints: np.ndarray, depth_scale: float | None
+                  ) -> tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray,
+                             np.ndarray]:
     depth = _stack(depths, "depth maps")
     labels = _stack(label_maps, "label maps")
     if depth.ndim != 3:
@@ -107,9 +109,10 @@ def _check_inputs(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
                          f"{segment.dtype} of shape {segment.shape}")
     if len(segment) and segment.min() < 0:
         raise InputError("superpoint ids must not be negative")
-    depth = np.ascontiguousarray(depth, dtype=np.float32)
+    scale = checked_depth_scale(depth, depth_scale)
+    depth = np.ascontiguousarray(depth, dtype=np.uint16 if scale > 0 else np.float32)
     labels = np.ascontiguousarray(labels)
-    return depth, labels, pose, vertex, np.ascontiguousarray(segment, dtype=np.int64)
+    return depth, scale, labels, pose, vertex, np.ascontiguousarray(segment, dtype=np.int64)
 
 
 def _empty_result(num_vertices: int, num_superpoints: int, counts: dict[str, int],
@@ -256,10 +259,14 @@ def _numbered_by_first_vertex(instance_ids: np.ndarray, superpoint_instances: np
 def segment_scene(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
                   intrinsics: Intrinsics, label_maps: np.ndarray | Sequence[np.ndarray],
                   vertices: np.ndarray, superpoints: np.ndarray,
-                  params: CdisParams | None = None) -> CoreResult:
+                  params: CdisParams | None = None,
+                  depth_scale: float | None = None) -> CoreResult:
     """Run CDIS on one scene.
 
-    ``depths`` float32 TxHxW metres (0 = invalid) or a sequence of HxW maps; ``poses``
+    ``depths`` float32 TxHxW metres (0 = invalid) or a sequence of HxW maps; with
+    ``depth_scale``, uint16 raw units of which ``depth_scale`` make a metre (a depth PNG's,
+    read as float32 raw / float32 depth_scale: the same results as the metres, at half the
+    memory; :mod:`cdis_toolkit.core.depth`); ``poses``
     float64 Tx4x4 camera-to-world (OpenCV axes); ``intrinsics`` for the HxW resolution;
     ``label_maps`` integer TxHxW at the SAME resolution as the depths (0 = no mask);
     ``vertices`` float Nx3 world metres; ``superpoints`` int per vertex (0..S-1);
@@ -269,8 +276,8 @@ def segment_scene(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
     params = params or CdisParams()
     start = clock = time.perf_counter()
     timings: dict[str, float] = {}
-    depth, labels, pose, vertex, segment = _check_inputs(depths, poses, intrinsics, label_maps,
-                                                         vertices, superpoints)
+    depth, scale, labels, pose, vertex, segment = _check_inputs(
+        depths, poses, intrinsics, label_maps, vertices, superpoints, depth_scale)
     num_superpoints = int(segment.max()) + 1 if len(segment) else 0
     counts: dict[str, int] = {"frames": depth.shape[0], "vertices": len(vertex),
                               "superpoints": num_superpoints}
@@ -291,12 +298,12 @@ def segment_scene(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
                   masks_dropped_thin=frame_labels.dropped_thin)
     clock = lap("labels", clock)
 
-    tracks = track_masks(depth, labels, frame_labels, pose, intrinsics, params)
+    tracks = track_masks(depth, labels, frame_labels, pose, intrinsics, params, scale)
     counts.update(tracks=tracks.num_tracks, tracks_dropped_short=tracks.dropped_short)
     clock = lap("tracking", clock)
 
     assoc = associate_superpoints(vertex, segment, num_superpoints, depth, labels, frame_labels,
-                                  pose, intrinsics, params)
+                                  pose, intrinsics, params, scale)
     evidence = _evidence(tracks, assoc, frame_labels, num_superpoints, params, counts)
     counts.update(_coverage(depth, assoc, frame_labels))
     clock = lap("association", clock)

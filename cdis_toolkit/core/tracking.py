@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cdis_toolkit.core.chunks import for_chunks
+from cdis_toolkit.core.depth import DEPTH_DTYPES, depth_table, metres
 from cdis_toolkit.core.labels import FrameLabels
 from cdis_toolkit.core.params import CdisParams
 from cdis_toolkit.jit import njit
@@ -78,7 +79,7 @@ def frame_pairs(counts: np.ndarray, queue_size: int) -> tuple[np.ndarray, np.nda
 
 
 @njit(cache=True, nogil=True)
-def _histograms(depths: np.ndarray, labels: np.ndarray, lut: np.ndarray,
+def _histograms(depths: np.ndarray, depth_table: np.ndarray, labels: np.ndarray, lut: np.ndarray,
                 raw_offsets: np.ndarray, counts: np.ndarray, transforms: np.ndarray,
                 pair_t: np.ndarray, pair_tp: np.ndarray, hist_offsets: np.ndarray,
                 stride: int, tolerance: float, fx: float, fy: float, cx: float,
@@ -101,7 +102,7 @@ def _histograms(depths: np.ndarray, labels: np.ndarray, lut: np.ndarray,
         for y in range(0, height, stride):
             ry = (y - cy) / fy
             for x in range(0, width, stride):
-                d = depths[t, y, x]
+                d = metres(depths, depth_table, t, y, x)
                 if not d > 0.0:
                     continue
                 px = rx[x] * d
@@ -117,7 +118,7 @@ def _histograms(depths: np.ndarray, labels: np.ndarray, lut: np.ndarray,
                 if v < 0 or v >= height:
                     continue
                 iu, iv = int(u), int(v)
-                dq = depths[tp, iv, iu]
+                dq = metres(depths, depth_table, tp, iv, iu)
                 if not dq > 0.0 or abs(zq - dq) > tolerance:
                     continue
                 raw = labels[t, y, x]
@@ -129,8 +130,12 @@ def _histograms(depths: np.ndarray, labels: np.ndarray, lut: np.ndarray,
 
 def pair_histograms(depths: np.ndarray, labels: np.ndarray, frame_labels: FrameLabels,
                     poses: np.ndarray, intrinsics: Intrinsics, pair_t: np.ndarray,
-                    pair_tp: np.ndarray, params: CdisParams) -> tuple[np.ndarray, np.ndarray]:
+                    pair_tp: np.ndarray, params: CdisParams,
+                    depth_scale: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Joint label histograms of frame t against each queue frame tp, by backward warping.
+
+    ``depths`` float32 metres, or uint16 raw units with ``depth_scale`` > 0
+    (:mod:`cdis_toolkit.core.depth`).
 
     Returns the flat int32 histograms and their offsets (int64, len(pairs)+1); the histogram
     of pair i is ``(K_t+1) x (K_tp+1)``, row = compact label in t, column = in tp, 0 = none.
@@ -142,13 +147,15 @@ def pair_histograms(depths: np.ndarray, labels: np.ndarray, frame_labels: FrameL
     world_to_camera = np.linalg.inv(poses)
     transforms = np.ascontiguousarray(world_to_camera[pair_tp] @ poses[pair_t])
     hist = np.zeros(hist_offsets[-1], dtype=np.int32)
-    native = (_compiled is not None and depths.dtype == np.float32
+    native = (_compiled is not None and depths.dtype in DEPTH_DTYPES
+              and (depths.dtype == np.uint16) == (depth_scale > 0)
               and labels.dtype.kind in "iu" and depths.flags.c_contiguous
               and labels.flags.c_contiguous)  # other layouts: numba compiles them
     kernel = _compiled.histograms if native else _histograms
+    table = depth_table(depth_scale)
 
     def pairs(first: int, last: int) -> None:
-        kernel(depths, labels, frame_labels.lut, frame_labels.raw_offsets, counts,
+        kernel(depths, table, labels, frame_labels.lut, frame_labels.raw_offsets, counts,
                transforms, pair_t, pair_tp, hist_offsets,
                params.stride_for(intrinsics.width), params.warp_tolerance,
                intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, first, last,
@@ -274,8 +281,8 @@ def _chunks(cells_per_frame: np.ndarray, budget: int) -> list[tuple[int, int]]:
 
 
 def _tracks_by_warping(depths: np.ndarray, labels: np.ndarray, frame_labels: FrameLabels,
-                       poses: np.ndarray, intrinsics: Intrinsics,
-                       params: CdisParams) -> tuple[np.ndarray, int]:
+                       poses: np.ndarray, intrinsics: Intrinsics, params: CdisParams,
+                       depth_scale: float) -> tuple[np.ndarray, int]:
     """Stage 1 proper; frames go in chunks so that the histograms stay small."""
     counts, offsets = frame_labels.counts, frame_labels.offsets
     stride = params.stride_for(intrinsics.width)
@@ -291,7 +298,8 @@ def _tracks_by_warping(depths: np.ndarray, labels: np.ndarray, frame_labels: Fra
     for first, last in _chunks(cells, _HISTOGRAM_CELLS):
         chosen = slice(*np.searchsorted(pair_t, [first, last]))
         hist, hist_offsets = pair_histograms(depths, labels, frame_labels, poses, intrinsics,
-                                             pair_t[chosen], pair_tp[chosen], params)
+                                             pair_t[chosen], pair_tp[chosen], params,
+                                             depth_scale)
         # frame by frame: match (Eq. 2), then new tracks for the rest, so that later frames
         # of the chunk see the ids given here
         for t in range(first, last):
@@ -326,16 +334,18 @@ def _drop_short(track_of: np.ndarray, num_tracks: int, min_frames: int) -> tuple
 
 
 def track_masks(depths: np.ndarray, labels: np.ndarray, frame_labels: FrameLabels,
-                poses: np.ndarray, intrinsics: Intrinsics, params: CdisParams) -> Tracks:
+                poses: np.ndarray, intrinsics: Intrinsics, params: CdisParams,
+                depth_scale: float = 0.0) -> Tracks:
     """Stage 1: give every kept mask a track id (see the module docstring).
 
-    ``depths`` float32 TxHxW metres, ``labels`` integer TxHxW, ``poses`` float64 Tx4x4
+    ``depths`` float32 TxHxW metres (or uint16 raw units with ``depth_scale`` > 0,
+    :mod:`cdis_toolkit.core.depth`), ``labels`` integer TxHxW, ``poses`` float64 Tx4x4
     camera-to-world, ``intrinsics`` for HxW. With ``params.tracking`` off every mask gets
     its own track.
     """
     if params.tracking:
         track_of, num_tracks = _tracks_by_warping(depths, labels, frame_labels, poses,
-                                                  intrinsics, params)
+                                                  intrinsics, params, depth_scale)
     else:
         track_of, num_tracks = _per_frame_tracks(frame_labels)
     dropped = 0
