@@ -478,7 +478,10 @@ static PyObject *histograms(PyObject *self, PyObject *args) {
     job.pair_tp = ptp;
     job.hist_offsets = ho;
     job.transforms = (const double *)transforms->buf;
-    job.stride = stride;
+    /* a stride beyond the frame visits pixel (0, 0) only, as this one does; capped, the
+     * block arithmetic (x0 + WARP_BLOCK * stride) cannot overflow */
+    Py_ssize_t side = job.width > job.height ? job.width : job.height;
+    job.stride = stride > side ? (side > 0 ? side : 1) : stride;
     job.hist = (int32_t *)hist->buf;
     double *rx = (double *)malloc(sizeof(double) * (size_t)(job.width > 0 ? job.width : 1));
     WarpBlock *warp = (WarpBlock *)malloc(sizeof(WarpBlock));

@@ -36,27 +36,33 @@ class LazyKernel:
     def __init__(self, py_func: Callable[..., Any], options: dict[str, Any]) -> None:
         self.py_func = py_func
         self.options = options
-        self._dispatcher: Any = None
+        self._dispatcher: Any = None  # set first in a build (a kernel may call itself)
+        self._ready: Any = None  # set once the build is complete: what other threads call
         self.__name__ = py_func.__name__
         self.__qualname__ = py_func.__qualname__
         self.__doc__ = py_func.__doc__
         self.__module__ = py_func.__module__
         self.__wrapped__ = py_func
 
-    def __call__(self, *args: Any) -> Any:
-        dispatcher = self._dispatcher
-        return (dispatcher if dispatcher is not None else self.dispatcher())(*args)
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        dispatcher = self._ready
+        return (dispatcher if dispatcher is not None else self.dispatcher())(*args, **kwargs)
 
     def dispatcher(self) -> Any:
         """The numba dispatcher (imports numba and builds it once)."""
         with _building:
             if self._dispatcher is None:
-                self._dispatcher = self._build()
+                self._build()
+                self._ready = self._dispatcher
         return self._dispatcher
 
-    def _build(self) -> Any:
+    def _build(self) -> None:
         import numba
 
+        # numba compiles at the first call, so the dispatcher may exist before the globals
+        # it will type are replaced: a kernel that calls itself (or one that calls it back)
+        # then finds it built
+        self._dispatcher = numba.njit(**self.options)(self.py_func)
         namespace = self.py_func.__globals__
         for name in self.py_func.__code__.co_names:
             value = namespace.get(name)
@@ -64,12 +70,11 @@ class LazyKernel:
                 namespace[name] = value.dispatcher()
             elif value is None and name == "numba":
                 namespace[name] = numba
-        return numba.njit(**self.options)(self.py_func)
 
     @property
     def built(self) -> bool:
         """Whether the dispatcher exists (numba was imported for it)."""
-        return self._dispatcher is not None
+        return self._ready is not None
 
     def __repr__(self) -> str:
         state = "built" if self.built else "not built"

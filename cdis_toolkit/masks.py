@@ -251,7 +251,8 @@ def writes_nothing(scene: Scene, provider: MaskProvider, cache_dir: Path | None)
 
 def load_or_compute_masks(scene: Scene, provider: MaskProvider, cache_dir: Path | None,
                           progress: Progress | None = None) -> list[np.ndarray]:
-    """One int32 label map per frame of ``scene.frames``, at the colour resolution.
+    """One label map per frame of ``scene.frames``, at the colour resolution (int32, or a
+    provider's uint8 / uint16 map as :func:`check_label_map` keeps it).
 
     With a ``cache_dir``, frames whose ``<cache_dir>/<frame id>.png`` exists are read from
     it; the others are computed by ``provider`` and written there (PNG plus their scores

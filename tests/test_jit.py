@@ -124,3 +124,25 @@ def test_first_calls_from_many_threads_build_one_dispatcher(tmp_path: Path) -> N
         results = list(pool.map(kernel, range(32)))
     assert results == list(range(1, 33))
     assert len(built) == 1
+
+
+def test_recursion_and_keyword_arguments(tmp_path: Path) -> None:
+    module = _module(tmp_path, "lazy_kernels_recursive", """
+        from cdis_toolkit.jit import njit
+
+        @njit()
+        def factorial(n):
+            if n <= 1:
+                return 1
+            return n * factorial(n - 1)
+
+        @njit()
+        def scaled(x, factor=2):
+            return x * factor
+        """)
+    sys.modules[module.__name__] = module  # numba finds a recursive callee through it
+    try:
+        assert module.factorial(5) == 120
+        assert module.scaled(3, factor=4) == 12 and module.scaled(3) == 6
+    finally:
+        sys.modules.pop(module.__name__)

@@ -730,3 +730,35 @@ def test_consecutive_identity_and_bad_arguments() -> None:
         kernels.consecutive(raw, out, np.empty(100, np.int64))
     with pytest.raises(ValueError, match="C-contiguous"):
         kernels.consecutive(np.zeros((4, 6), np.uint16)[:, ::2], out, ids)
+
+
+def test_histograms_stride_beyond_the_frame_visits_one_pixel_like_numba() -> None:
+    rng = np.random.default_rng(5)
+    depths, labels = _frames(rng, 2, 6, 300, np.int32)
+    depths[:, 0, 0] = 2.0
+    frame_labels = index_labels(labels, CdisParams(pixel_stride=1, min_mask_pixels=1))
+    counts = frame_labels.counts
+    pair_t, pair_tp = np.array([1]), np.array([0])
+    offsets = np.array([0, (counts[1] + 1) * (counts[0] + 1)], dtype=np.int64)
+    results = []
+    for kernel in (tracking._histograms, kernels.histograms):
+        for stride in (1000, 2 ** 57 + 1):  # the second overflowed a block's bound
+            hist = np.zeros(offsets[-1], dtype=np.int32)
+            kernel(depths, NO_TABLE, labels, frame_labels.lut, frame_labels.raw_offsets,
+                   counts, np.eye(4)[None], pair_t, pair_tp, offsets, stride, 10.0, 30.0, 31.0,
+                   149.5, 2.5, 0, 1, hist)
+            results.append(hist)
+    for other in results[1:]:
+        _same(results[0], other)
+    assert results[0].sum() == 1
+
+
+def test_kernel_table_refuses_depths_and_scales_that_do_not_go_together() -> None:
+    from cdis_toolkit.core.depth import kernel_table
+
+    assert len(kernel_table(np.zeros((1, 2, 2), np.uint16), 1000.0)) == 65536
+    assert len(kernel_table(np.zeros((1, 2, 2), np.float32), 0.0)) == 0
+    with pytest.raises(ValueError, match="need a positive scale"):
+        kernel_table(np.zeros((1, 2, 2), np.uint16), 0.0)
+    with pytest.raises(ValueError, match="float32 metres none"):
+        kernel_table(np.zeros((1, 2, 2), np.float32), 1000.0)

@@ -44,7 +44,7 @@ import numpy as np
 
 from cdis_toolkit.core.chunks import for_chunks
 from cdis_toolkit.core.completion import touching_superpoints
-from cdis_toolkit.core.depth import DEPTH_DTYPES, depth_table, metres
+from cdis_toolkit.core.depth import DEPTH_DTYPES, kernel_table, metres
 from cdis_toolkit.core.labels import FrameLabels
 from cdis_toolkit.core.params import CdisParams
 from cdis_toolkit.jit import njit
@@ -332,11 +332,10 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
     least = max(1, params.min_visible_vertices)
     native = (_compiled is not None and grouped.dtype == np.float64
               and world_to_camera.dtype == np.float64 and depths.dtype in DEPTH_DTYPES
-              and (depths.dtype == np.uint16) == (depth_scale > 0)
               and labels.dtype.kind in "iu" and depths.flags.c_contiguous
               and labels.flags.c_contiguous)  # other layouts: numba compiles them
     kernel = _compiled.footprints if native else _footprints
-    table = depth_table(depth_scale)
+    table = kernel_table(depths, depth_scale)
     opened = np.zeros(num_superpoints, dtype=bool)  # seen with a footprint of its own
     pieces: list[tuple[np.ndarray, ...]] = []
     seen_pieces: list[tuple[np.ndarray, np.ndarray]] = []

@@ -22,7 +22,7 @@ import numpy as np
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.jit import njit
 
-__all__ = ["DEPTH_DTYPES", "checked_depth_scale", "depth_table", "metres"]
+__all__ = ["DEPTH_DTYPES", "checked_depth_scale", "depth_table", "kernel_table", "metres"]
 
 DEPTH_DTYPES = (np.dtype(np.float32), np.dtype(np.uint16))
 """What the kernels read: metres, or raw units with a ``depth_scale``."""
@@ -57,6 +57,18 @@ def depth_table(depth_scale: float) -> np.ndarray:
     return _table(float(depth_scale)) if depth_scale > 0 else _NO_TABLE
 
 
+def kernel_table(depths: np.ndarray, depth_scale: float) -> np.ndarray:
+    """The ``depth_table`` argument of the kernels for ``depths``: uint16 maps need a
+    positive ``depth_scale``, float32 metres none (ValueError otherwise: a kernel would read
+    the table out of bounds or take raw units for metres)."""
+    if (depths.dtype == np.uint16) != (depth_scale > 0):
+        raise ValueError(f"{depths.dtype} depth maps with depth_scale {depth_scale}: uint16 "
+                         "raw maps need a positive scale, float32 metres none")
+    return depth_table(depth_scale)
+
+
+# numba caches the kernels that inline this by their own files only: after editing it, clear
+# the __pycache__ *.nbi / *.nbc files of core/tracking.py and core/association.py
 @njit(cache=True, nogil=True, inline="always")
 def metres(depths: np.ndarray, table: np.ndarray, t: int, y: int,
            x: int) -> float:  # pragma: no cover - numba

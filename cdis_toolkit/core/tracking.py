@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cdis_toolkit.core.chunks import for_chunks
-from cdis_toolkit.core.depth import DEPTH_DTYPES, depth_table, metres
+from cdis_toolkit.core.depth import DEPTH_DTYPES, kernel_table, metres
 from cdis_toolkit.core.labels import FrameLabels
 from cdis_toolkit.core.params import CdisParams
 from cdis_toolkit.jit import njit
@@ -148,11 +148,10 @@ def pair_histograms(depths: np.ndarray, labels: np.ndarray, frame_labels: FrameL
     transforms = np.ascontiguousarray(world_to_camera[pair_tp] @ poses[pair_t])
     hist = np.zeros(hist_offsets[-1], dtype=np.int32)
     native = (_compiled is not None and depths.dtype in DEPTH_DTYPES
-              and (depths.dtype == np.uint16) == (depth_scale > 0)
               and labels.dtype.kind in "iu" and depths.flags.c_contiguous
               and labels.flags.c_contiguous)  # other layouts: numba compiles them
     kernel = _compiled.histograms if native else _histograms
-    table = depth_table(depth_scale)
+    table = kernel_table(depths, depth_scale)
 
     def pairs(first: int, last: int) -> None:
         kernel(depths, table, labels, frame_labels.lut, frame_labels.raw_offsets, counts,
