@@ -16,12 +16,11 @@ uses ``numba.prange`` or other numba names gets the ``numba`` module in its glob
 
 from __future__ import annotations
 
-import sys
 import threading
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-__all__ = ["LazyKernel", "njit", "numba_imported"]
+__all__ = ["LazyKernel", "njit"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -91,8 +90,3 @@ def njit(**options: Any) -> Callable[[F], F]:
         return LazyKernel(py_func, options)  # type: ignore[return-value]
 
     return decorate
-
-
-def numba_imported() -> bool:
-    """Whether this process has imported numba (for tests and ``run.json``)."""
-    return "numba" in sys.modules

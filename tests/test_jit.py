@@ -146,3 +146,25 @@ def test_recursion_and_keyword_arguments(tmp_path: Path) -> None:
         assert module.scaled(3, factor=4) == 12 and module.scaled(3) == 6
     finally:
         sys.modules.pop(module.__name__)
+
+
+def test_cdis_segment_on_the_c_kernels_never_imports_numba(tmp_path: Path) -> None:
+    from cdis_toolkit.native import extension
+    from tests.bad_inputs import make_valid
+
+    if extension("_kernels") is None:
+        pytest.skip("the C extension is not available")
+    scene = make_valid(tmp_path / "valid") / "scene"
+    report = ("import atexit, sys\n"
+              "atexit.register(lambda: print('numba imported:', 'numba' in sys.modules,"
+              " file=sys.stderr))\n"
+              "from cdis_toolkit.cli import main\n"
+              "main()\n")
+    done = subprocess.run([sys.executable, "-c", report, "segment", str(scene), "--masks",
+                           "precomputed", "--superpoints", "segsjson", "--out",
+                           str(tmp_path / "out"), "--no-preview"],
+                          capture_output=True, text=True, env=_without_no_extension(),
+                          cwd=Path(__file__).resolve().parents[1])
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "out" / "run.json").is_file()
+    assert "numba imported: False" in done.stderr
