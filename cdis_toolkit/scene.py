@@ -357,8 +357,11 @@ def read_scene(root: str | Path) -> Scene:
     if isinstance(scale, bool) or not isinstance(scale, int | float):
         raise InputError(f"scene.json 'depth_scale' must be a number, not {scale!r}", meta_path)
     depth_scale = float(scale)
-    if not (np.isfinite(depth_scale) and depth_scale > 0):
-        raise InputError("scene.json 'depth_scale' must be positive and finite", meta_path)
+    with np.errstate(over="ignore"):  # the depth reader divides in float32
+        as_float32 = np.float32(depth_scale)
+    if not (np.isfinite(as_float32) and as_float32 > 0):
+        raise InputError("scene.json 'depth_scale' must be positive and finite (depth maps "
+                         "are divided by it in float32)", meta_path)
     color_k = Intrinsics.from_dict(meta["color_intrinsics"], meta_path,
                                    "scene.json 'color_intrinsics'")
     depth_k = Intrinsics.from_dict(meta["depth_intrinsics"], meta_path,
