@@ -20,9 +20,9 @@ fresh output folder, with the default parameters and the weights-free defaults:
 Reported per configuration: wall time of the whole run (start of workers included), the
 time to start and stop the workers, the mean time of a scene inside its worker (first
 scene of each worker — imports, numba kernels loaded from the cache — apart from the
-rest), the speed-up over ``serial`` and over ``serial-1cpu``, and two overheads per scene: ``slack`` = (workers x
-running time - sum of scene times) / scenes, i.e. worker time not spent in a scene
-(dispatch, the driver's checks, the idle tail), and ``dispatch`` = the same measured with 16
+rest), the speed-up over ``serial`` and over ``serial-1cpu``, and two overheads per scene:
+``slack`` = (workers x running time - sum of scene times) / scenes, i.e. worker time not
+spent in a scene (dispatch, the driver's checks, the idle tail), and ``dispatch`` = the same measured with 16
 jobs that do nothing, i.e. the executor's own cost per scene. The outputs of all
 configurations are checked to be identical. With ``--repeats R`` the configurations run R
 times in turn and the fastest run of each is reported (a shared machine's load varies).
@@ -198,8 +198,8 @@ def main() -> None:
     header = (f"{args.scenes} synthetic {args.preset} scenes, {os.cpu_count()} cores, "
               f"{platform.processor() or platform.machine()}, load average now {load}")
     print(header)
-    columns = ["executor", "workers", "wall_s", "x_serial-1cpu", "x_serial", "start_s", "stop_s", "scene_first_s",
-               "scene_warm_s", "slack_per_scene_s", "dispatch_per_scene_s"]
+    columns = ["executor", "workers", "wall_s", "x_serial-1cpu", "x_serial", "start_s", "stop_s",
+               "scene_first_s", "scene_warm_s", "slack_per_scene_s", "dispatch_per_scene_s"]
     print("  ".join(f"{c:>14}" for c in columns))
     for row in rows:
         print("  ".join(f"{str(row.get(c, '')):>14}" for c in columns))

@@ -23,9 +23,9 @@
  * Arguments are the numba kernels' arguments, in the same order. Arrays must be
  * C-contiguous with the dtypes of the core (checked: TypeError for a wrong dtype, ValueError
  * for a wrong layout or shape); depth maps are float32 metres (with an empty depth_table)
- * or uint16 raw units (with the table of their metres, see DepthMaps); label maps may be of any integer type (uint64 ids above
- * 2^63 - 1 read as negative, i.e. "no mask"). Indices read from the data are checked where
- * the numba kernels trust them (ValueError instead of a write out of bounds); divisions by
+ * or uint16 raw units (with the table of their metres, see DepthMaps); label maps may be of
+ * any integer type (uint64 ids above 2^63 - 1 read as negative, i.e. "no mask"). Indices
+ * read from the data are checked where the numba kernels trust them (ValueError instead of a write out of bounds); divisions by
  * zero raise ZeroDivisionError where numba's would. Where numba's behaviour is undefined
  * (a NaN image coordinate turned into an index by the tracker or the association) the pixel
  * or vertex is skipped. The GIL is released while a loop runs, so core/chunks.py can run
@@ -1045,8 +1045,8 @@ static int alloc_scratch(FootprintScratch *scratch, int64_t num_cells, int64_t k
     scratch->listed_first = (int64_t *)allocate(listed + 1, sizeof(int64_t));
     scratch->touched = (int64_t *)allocate(masks, sizeof(int64_t));
     scratch->counts = (int32_t *)calloc((size_t)masks, sizeof(int32_t));
-    return scratch->block && scratch->cell_z && scratch->cell_owner && scratch->point && scratch->point_cell &&
-           scratch->point_label && scratch->hidden && scratch->listed &&
+    return scratch->block && scratch->cell_z && scratch->cell_owner && scratch->point &&
+           scratch->point_cell && scratch->point_label && scratch->hidden && scratch->listed &&
            scratch->listed_first && scratch->touched && scratch->counts;
 }
 

@@ -1,8 +1,8 @@
 """Per-frame 2D label maps: reading, writing, flattening overlapping masks, and the cache.
 
 A label map is an int32 (or uint8/uint16) HxW array for one frame at the colour
-resolution: 0 = no mask, 1..K local mask ids. On disk it is a uint16 PNG ``<dir>/<frame id>.png``; the masks of a
-scene live in one folder together with ``scores.json``::
+resolution: 0 = no mask, 1..K local mask ids. On disk it is a uint16 PNG
+``<dir>/<frame id>.png``; the masks of a scene live in one folder together with ``scores.json``::
 
     {"format": "cdis-masks/1", "frames": {"<frame id>": [score of label 1, label 2, ...]}}
 

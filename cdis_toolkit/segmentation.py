@@ -30,7 +30,6 @@ import gc
 import hashlib
 import json
 import platform
-import sys
 import threading
 import time
 import warnings
@@ -474,8 +473,6 @@ def _numba_version() -> str:
     numba (0.3-0.5 s), and ``run.json`` names it all the same."""
     from importlib import metadata
 
-    if "numba" in sys.modules:
-        return str(sys.modules["numba"].__version__)
     try:
         return metadata.version("numba")
     except metadata.PackageNotFoundError:

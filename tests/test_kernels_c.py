@@ -1,10 +1,10 @@
 """The C twins of cdis_toolkit._kernels give exactly the numba kernels' outputs.
 
 Every twin runs on random inputs (several sizes, ties, zero and NaN depths, labels beyond
-the lookup tables, NaN planes, occlusion on and off, empty inputs) next to its numba kernel, and the outputs must be equal
-byte for byte; bad arrays must raise a clear error, never crash; the whole core must give
-the same result with the extension and without it. Skipped where the extension was not
-built (no C compiler at install time, or ``CDIS_NO_EXTENSION=1``).
+the lookup tables, NaN planes, occlusion on and off, empty inputs) next to its numba kernel,
+and the outputs must be equal byte for byte; bad arrays must raise a clear error, never
+crash; the whole core must give the same result with the extension and without it. Skipped
+where the extension was not built (no C compiler at install time, or ``CDIS_NO_EXTENSION=1``).
 """
 
 from __future__ import annotations
@@ -332,10 +332,10 @@ def _run_footprints(kernel, args: dict, frames: np.ndarray, tolerance: float,
     planes = args["planes"] if occlusion > 0 else np.zeros((0, 4))
     for first, last in ranges:
         kernel(args["grouped"], args["first"], args["centres"], args["radii"], planes,
-               args["depths"], NO_TABLE if table is None else table, args["labels"], args["lut"], args["raw_offsets"],
-               args["max_masks"], args["world_to_camera"], frames, tolerance, occlusion, cell,
-               least, association._PARALLEL, args["fx"], args["fy"], args["cx"], args["cy"],
-               first, last, *out)
+               args["depths"], NO_TABLE if table is None else table, args["labels"], args["lut"],
+               args["raw_offsets"], args["max_masks"], args["world_to_camera"], frames,
+               tolerance, occlusion, cell, least, association._PARALLEL, args["fx"], args["fy"],
+               args["cx"], args["cy"], first, last, *out)
     return out
 
 

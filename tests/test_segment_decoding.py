@@ -154,7 +154,8 @@ def test_the_core_gets_the_frames_a_serial_read_gives_in_run_json_stages(
     given: dict[str, np.ndarray] = {}
     core = pipeline.segment_scene
 
-    def recording(depths, poses, intrinsics, label_maps, *rest, depth_scale=None):  # type: ignore[no-untyped-def]
+    def recording(depths, poses, intrinsics, label_maps, *rest,  # type: ignore[no-untyped-def]
+                  depth_scale=None):
         given.update(depths=depths.copy(), label_maps=label_maps.copy(), scale=depth_scale)
         return core(depths, poses, intrinsics, label_maps, *rest, depth_scale=depth_scale)
 

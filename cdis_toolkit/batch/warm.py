@@ -43,8 +43,8 @@ def _tiny_scene() -> dict[str, Any]:
     x, y = np.meshgrid(grid, grid)
     vertices = np.column_stack([x.ravel(), y.ravel(), np.full(x.size, 2.0)])
     superpoints = (x.ravel() > 0).astype(np.int64) + 2 * (y.ravel() > 0)
-    return {"depths": depths, "depth_scale": 1000.0, "poses": poses, "intrinsics": intrinsics, "label_maps": labels,
-            "vertices": vertices, "superpoints": superpoints}
+    return {"depths": depths, "depth_scale": 1000.0, "poses": poses, "intrinsics": intrinsics,
+            "label_maps": labels, "vertices": vertices, "superpoints": superpoints}
 
 
 def warm_up() -> None:

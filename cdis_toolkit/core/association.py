@@ -44,7 +44,7 @@ import numpy as np
 
 from cdis_toolkit.core.chunks import for_chunks
 from cdis_toolkit.core.completion import touching_superpoints
-from cdis_toolkit.core.depth import DEPTH_DTYPES, kernel_table, metres
+from cdis_toolkit.core.depth import frames_in_c_layout, kernel_table, metres
 from cdis_toolkit.core.labels import FrameLabels
 from cdis_toolkit.core.params import CdisParams
 from cdis_toolkit.jit import njit
@@ -93,10 +93,11 @@ class Associations:
 @njit(cache=True, nogil=True)
 def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndarray,
                 radii: np.ndarray, planes: np.ndarray, depths: np.ndarray,
-                depth_table: np.ndarray, labels: np.ndarray, lut: np.ndarray, raw_offsets: np.ndarray, max_masks: int,
-                world_to_camera: np.ndarray, frames: np.ndarray, tolerance: float,
-                occlusion: float, cell: int, least: int, parallel: float, fx: float, fy: float, cx: float, cy: float,
-                first: int, last: int, best_label: np.ndarray, best_count: np.ndarray,
+                depth_table: np.ndarray, labels: np.ndarray, lut: np.ndarray,
+                raw_offsets: np.ndarray, max_masks: int, world_to_camera: np.ndarray,
+                frames: np.ndarray, tolerance: float, occlusion: float, cell: int, least: int,
+                parallel: float, fx: float, fy: float, cx: float, cy: float, first: int,
+                last: int, best_label: np.ndarray, best_count: np.ndarray,
                 visible: np.ndarray, whole: np.ndarray) -> None:  # pragma: no cover
     """Rows ``first..last-1`` (of ``frames``) of the four batch x S outputs.
 
@@ -331,9 +332,7 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
               else np.zeros((0, 4)))
     least = max(1, params.min_visible_vertices)
     native = (_compiled is not None and grouped.dtype == np.float64
-              and world_to_camera.dtype == np.float64 and depths.dtype in DEPTH_DTYPES
-              and labels.dtype.kind in "iu" and depths.flags.c_contiguous
-              and labels.flags.c_contiguous)  # other layouts: numba compiles them
+              and world_to_camera.dtype == np.float64 and frames_in_c_layout(depths, labels))
     kernel = _compiled.footprints if native else _footprints
     table = kernel_table(depths, depth_scale)
     opened = np.zeros(num_superpoints, dtype=bool)  # seen with a footprint of its own

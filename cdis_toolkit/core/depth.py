@@ -22,7 +22,8 @@ import numpy as np
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.jit import njit
 
-__all__ = ["DEPTH_DTYPES", "checked_depth_scale", "depth_table", "kernel_table", "metres"]
+__all__ = ["DEPTH_DTYPES", "checked_depth_scale", "depth_table", "frames_in_c_layout",
+           "kernel_table", "metres"]
 
 DEPTH_DTYPES = (np.dtype(np.float32), np.dtype(np.uint16))
 """What the kernels read: metres, or raw units with a ``depth_scale``."""
@@ -55,6 +56,14 @@ def depth_table(depth_scale: float) -> np.ndarray:
     """float32 metres of every uint16 raw value at ``depth_scale`` (> 0), read-only; an
     empty array for 0 (the depth maps are metres already)."""
     return _table(float(depth_scale)) if depth_scale > 0 else _NO_TABLE
+
+
+def frames_in_c_layout(depths: np.ndarray, labels: np.ndarray) -> bool:
+    """Whether the C kernels read these frames as they are: depth maps of
+    :data:`DEPTH_DTYPES` and integer label maps, both C-contiguous (other layouts go to the
+    numba kernels, which compile for them)."""
+    return (depths.dtype in DEPTH_DTYPES and labels.dtype.kind in "iu"
+            and depths.flags.c_contiguous and labels.flags.c_contiguous)
 
 
 def kernel_table(depths: np.ndarray, depth_scale: float) -> np.ndarray:

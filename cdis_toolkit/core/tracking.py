@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cdis_toolkit.core.chunks import for_chunks
-from cdis_toolkit.core.depth import DEPTH_DTYPES, kernel_table, metres
+from cdis_toolkit.core.depth import frames_in_c_layout, kernel_table, metres
 from cdis_toolkit.core.labels import FrameLabels
 from cdis_toolkit.core.params import CdisParams
 from cdis_toolkit.jit import njit
@@ -147,9 +147,7 @@ def pair_histograms(depths: np.ndarray, labels: np.ndarray, frame_labels: FrameL
     world_to_camera = np.linalg.inv(poses)
     transforms = np.ascontiguousarray(world_to_camera[pair_tp] @ poses[pair_t])
     hist = np.zeros(hist_offsets[-1], dtype=np.int32)
-    native = (_compiled is not None and depths.dtype in DEPTH_DTYPES
-              and labels.dtype.kind in "iu" and depths.flags.c_contiguous
-              and labels.flags.c_contiguous)  # other layouts: numba compiles them
+    native = _compiled is not None and frames_in_c_layout(depths, labels)
     kernel = _compiled.histograms if native else _histograms
     table = kernel_table(depths, depth_scale)
 
