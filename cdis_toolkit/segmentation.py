@@ -679,7 +679,7 @@ def _segment(opened: _Opened, scene_dir: Path, out: Path, config: SegmentConfig,
     progress.note("CDIS core ...")
     result = segment_scene(opened.depths, poses, scene.depth_intrinsics, opened.label_maps,
                            mesh.vertices, segments, config.params,
-                           depth_scale=scene.depth_scale)
+                           depth_scale=scene.depth_scale, faces=mesh.faces)
     del opened.depths, opened.label_maps
     progress.detail("core: " + ", ".join(f"{stage} {result.timings[stage]:.2f} s"
                                          for stage in STAGES))

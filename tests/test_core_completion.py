@@ -9,8 +9,13 @@ import pytest
 import scipy.sparse as sp
 
 from cdis_toolkit.core import CdisParams, segment_scene
-from cdis_toolkit.core.completion import complete_unseen, touching_superpoints
+from cdis_toolkit.core.completion import (
+    adjacent_superpoints,
+    complete_unseen,
+    touching_superpoints,
+)
 from cdis_toolkit.core.consolidation import honour_splits
+from cdis_toolkit.errors import InputError
 from tests.core_fixtures import BOXES, K, rendered_scene
 
 SMALL = CdisParams(pixel_stride=1, min_mask_pixels=10, min_match_pixels=4,
@@ -65,6 +70,82 @@ def test_completion_labels_the_box_faces_no_frame_sees() -> None:
         assert len(np.unique(ids[ids >= 0])) == 1
     again = segment_scene(*args, SMALL)
     assert np.array_equal(again.instance_ids, with_completion.instance_ids)
+
+
+def test_adjacent_superpoints_count_each_mesh_edge_once() -> None:
+    # two triangles sharing the edge 1-2; vertices 0, 1 in superpoint 0, 2, 3 in 1
+    faces = np.array([[0, 1, 2], [2, 1, 3]])
+    superpoints = np.array([0, 0, 1, 1])
+    contacts = adjacent_superpoints(faces, superpoints, 3).toarray()
+    # edges across: 0-2, 1-2 (shared by both faces: once), 1-3
+    assert contacts.tolist() == [[0, 3, 0], [3, 0, 0], [0, 0, 0]]
+    assert adjacent_superpoints(np.zeros((0, 3), np.int64), superpoints, 2).nnz == 0
+
+
+def _grid(size: float, step: float, z: float, offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """A square of triangles in the plane at height ``z``: (vertices, faces)."""
+    ticks = np.arange(0.0, size + 1e-9, step) + offset
+    n = len(ticks)
+    x, y = np.meshgrid(ticks, ticks, indexing="ij")
+    vertices = np.column_stack([x.ravel(), y.ravel(), np.full(n * n, z)])
+    index = np.arange(n * n).reshape(n, n)
+    a, b, c, d = index[:-1, :-1], index[1:, :-1], index[:-1, 1:], index[1:, 1:]
+    faces = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3),
+                            np.stack([a, d, c], -1).reshape(-1, 3)])
+    return vertices, faces
+
+
+def test_a_hidden_bottom_goes_to_its_object_and_the_floor_under_it_to_the_floor() -> None:
+    # the floor (0.6 m, its part under the box a superpoint no frame sees), and a box
+    # whose bottom lies in the floor's plane: by distance the two cannot be told apart,
+    # by the mesh's edges they can
+    floor, floor_faces = _grid(0.6, 0.05, 0.0)
+    under = (np.abs(floor[:, :2] - 0.3) < 0.12).all(axis=1)
+    bottom, bottom_faces = _grid(0.2, 0.05, 0.0, offset=0.2)
+    top, top_faces = _grid(0.2, 0.05, 0.2, offset=0.2)
+    rim = np.flatnonzero((np.abs(bottom[:, :2] - 0.3) > 0.09).any(axis=1))  # the outline
+    # walls of the box: join each outline vertex of the bottom to the one above it
+    order = rim[np.argsort(np.arctan2(bottom[rim, 1] - 0.3, bottom[rim, 0] - 0.3))]
+    nb, nf = len(bottom), len(floor)
+    ring = np.stack([order, np.roll(order, -1)], -1)
+    walls = np.concatenate([np.column_stack([ring[:, 0], ring[:, 1], ring[:, 1] + nb]),
+                            np.column_stack([ring[:, 0], ring[:, 1] + nb, ring[:, 0] + nb])])
+    box = np.concatenate([bottom, top])
+    box_faces = np.concatenate([bottom_faces, top_faces + nb, walls])
+    vertices = np.concatenate([floor, box])
+    faces = np.concatenate([floor_faces, box_faces + nf])
+    # superpoints: 0 floor (seen, instance 1), 1 floor under the box (unseen), 2 the box's
+    # bottom (unseen), 3 its top (seen, instance 0)
+    superpoints = np.concatenate([np.where(under, 1, 0), np.full(nb, 2), np.full(nb, 3)])
+    instances = np.array([1, -1, -1, 0])
+    seen = np.array([True, False, False, True])
+    contacts = adjacent_superpoints(faces, superpoints, 4)
+    assert contacts[1, 2] == 0 and contacts[2, 3] > 0 and contacts[0, 1] > 0
+    done = complete_unseen(instances, seen, contacts, num_instances=2)
+    assert done.tolist() == [1, 1, 0, 0]
+    # by distance, the bottom touches the floor under it as much as its own top's rim
+    by_distance = complete_unseen(instances, seen, touching_superpoints(
+        vertices, superpoints, 4, cell=0.05), num_instances=2)
+    assert by_distance[2] != 0
+
+
+def test_segment_scene_checks_faces_and_falls_back_to_distance() -> None:
+    scene = rendered_scene(frames=8)
+    args = (scene["depths"], scene["poses"], K, scene["labels"], scene["vertices"],
+            scene["superpoints"])
+    num_vertices = len(scene["vertices"])
+    by_distance = segment_scene(*args, SMALL)
+    assert np.array_equal(
+        segment_scene(*args, SMALL, faces=np.zeros((0, 3), np.int32)).instance_ids,
+        by_distance.instance_ids)
+    faces = np.arange(num_vertices - num_vertices % 3).reshape(-1, 3)
+    off = dataclasses.replace(SMALL, completion_faces=False)
+    assert np.array_equal(segment_scene(*args, off, faces=faces).instance_ids,
+                          by_distance.instance_ids)
+    with pytest.raises(InputError, match="faces must be Fx3"):
+        segment_scene(*args, SMALL, faces=np.zeros((4, 2), np.int64))
+    with pytest.raises(InputError, match="faces index vertices outside"):
+        segment_scene(*args, SMALL, faces=np.array([[0, 1, num_vertices]]))
 
 
 def _counts(rows: list[list[int]]) -> sp.csr_matrix:

@@ -149,3 +149,26 @@ def test_a_fragment_split_off_in_a_few_frames_stays_with_its_object() -> None:
     assert result.splits == 1
     winner, _ = vote(counts, result.instance_of_identity, result.counts.shape[0], 1)
     np.testing.assert_array_equal(winner[:4], [0, 0, 0, 0])
+
+
+def test_a_merged_instance_keeps_the_consistency_rule_and_does_not_swallow_the_wall() -> None:
+    # A poster (superpoint 0) tracked in frames 0..19; a mask that joined it with its wall
+    # (superpoints 0..5) in frames 20, 21; the wall (1..5) tracked in frames 22..39. The
+    # poster and the two-frame identity are one object seen at different times (IoMin 1,
+    # CO 0): they merge. Summed, the merged instance claims the wall in 2 of the 22 frames
+    # in which it has a mask and the wall is seen; counted anyway, its set lies inside the
+    # wall's (IoMin 1, CO 0) and the poster goes into the wall.
+    counts, presence = _matrices([(list(range(20)), [0]), ([20, 21], [0, 1, 2, 3, 4, 5]),
+                                  (list(range(22, 40)), [1, 2, 3, 4, 5])], frames=40)
+    counts = counts.multiply(np.array([[20], [2], [18]])).tocsr()
+    seen_frame = np.repeat(np.arange(40), 6)
+    seen_superpoint = np.tile(np.arange(6), 40)
+    plain = consolidate(counts, presence, WEIGHTS, 0.8, 0.5, 1)
+    np.testing.assert_array_equal(plain.instance_of_identity, [0, 0, 0])
+    consistent = consolidate(counts, presence, WEIGHTS, 0.8, 0.5, 1,
+                             (seen_frame, seen_superpoint), min_ratio=0.35)
+    np.testing.assert_array_equal(consistent.instance_of_identity, [0, 0, 1])
+    assert consistent.merges == 1
+    # min_ratio 0 is the paper's stage 3
+    off = consolidate(counts, presence, WEIGHTS, 0.8, 0.5, 1, (seen_frame, seen_superpoint))
+    np.testing.assert_array_equal(off.instance_of_identity, plain.instance_of_identity)

@@ -155,9 +155,11 @@ def test_the_core_gets_the_frames_a_serial_read_gives_in_run_json_stages(
     core = pipeline.segment_scene
 
     def recording(depths, poses, intrinsics, label_maps, *rest,  # type: ignore[no-untyped-def]
-                  depth_scale=None):
-        given.update(depths=depths.copy(), label_maps=label_maps.copy(), scale=depth_scale)
-        return core(depths, poses, intrinsics, label_maps, *rest, depth_scale=depth_scale)
+                  depth_scale=None, faces=None):
+        given.update(depths=depths.copy(), label_maps=label_maps.copy(), scale=depth_scale,
+                     faces=faces)
+        return core(depths, poses, intrinsics, label_maps, *rest, depth_scale=depth_scale,
+                    faces=faces)
 
     monkeypatch.setattr(pipeline, "segment_scene", recording)
     segment_scene_dir(scene_dir, tmp_path / "out", CONFIG)
@@ -166,6 +168,7 @@ def test_the_core_gets_the_frames_a_serial_read_gives_in_run_json_stages(
     assert given["depths"].dtype == np.uint16 and given["scale"] == scene.depth_scale
     metres = np.divide(given["depths"], np.float32(given["scale"]), dtype=np.float32)
     assert metres.tobytes() == np.stack([f.depth() for f in scene.frames]).tobytes()
+    assert np.array_equal(given["faces"], scene.mesh().faces)  # completion by the mesh's edges
     assert np.array_equal(given["label_maps"], np.stack(
         [read_label_map(scene_dir / "masks" / f"{f.id}.png") for f in scene.frames]))
     record = json.loads((tmp_path / "out" / "run.json").read_text())

@@ -9,9 +9,14 @@ superpoints around it:
 
 - *unseen*: the superpoint never had ``min_visible_vertices`` visible vertices in any frame
   (seen superpoints that no mask claimed are left alone: the camera saw them unmasked);
-- *neighbours*: two superpoints touch when vertices of both fall in one cell of a grid of
-  ``completion_cell`` metres (two grids, offset by half a cell); the number of shared cells
-  weighs the contact;
+- *neighbours*: with the mesh's faces, two superpoints touch where a mesh edge joins a
+  vertex of one to a vertex of the other, and the number of such edges weighs the contact
+  (:func:`adjacent_superpoints`); without faces (a point cloud, or ``completion_faces``
+  off), they touch when vertices of both fall in one cell of a grid of ``completion_cell``
+  metres (two grids, offset by half a cell), and the number of shared cells weighs it
+  (:func:`touching_superpoints`). Distance cannot tell an object's hidden bottom from the
+  floor it stands on (both lie in one plane) nor a panel's back from the wall behind it;
+  the mesh's edges can, wherever the two are separate surfaces;
 - *vote*: over its touching neighbours, each labelled one votes for its instance, each seen
   unlabelled one (a wall, the floor) for "no instance"; unseen unlabelled ones abstain. The
   superpoint takes the instance with the most weight when that is at least half of all
@@ -26,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["complete_unseen", "touching_superpoints"]
+__all__ = ["adjacent_superpoints", "complete_unseen", "touching_superpoints"]
 
 _MAX_ROUNDS = 64
 """Bound on the propagation rounds (a round labels at least one superpoint or stops)."""
@@ -70,6 +75,30 @@ def touching_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_supe
     total.setdiag(0)
     total.eliminate_zeros()
     return total.tocsr()
+
+
+def adjacent_superpoints(faces: np.ndarray, superpoints: np.ndarray,
+                         num_superpoints: int) -> sp.csr_matrix:
+    """Symmetric S x S contact weights (int64): mesh edges that join two superpoints.
+
+    ``faces`` int Fx3 vertex indices (triangles), ``superpoints`` int64 per vertex. Each
+    undirected edge counts once, however many faces share it.
+    """
+    faces = np.asarray(faces, np.int64).reshape(-1, 3)
+    first = faces.ravel()
+    second = faces[:, [1, 2, 0]].ravel()
+    a, b = superpoints[first], superpoints[second]
+    across = a != b
+    low = np.minimum(first[across], second[across])
+    high = np.maximum(first[across], second[across])
+    num_vertices = len(superpoints)
+    edges = np.unique(low * num_vertices + high)
+    a, b = superpoints[edges // num_vertices], superpoints[edges % num_vertices]
+    ones = np.ones(len(edges), np.int64)
+    half = sp.csr_matrix((ones, (a, b)), shape=(num_superpoints, num_superpoints))
+    total = (half + half.T).tocsr()
+    total.sum_duplicates()
+    return total
 
 
 def complete_unseen(superpoint_instances: np.ndarray, seen: np.ndarray,

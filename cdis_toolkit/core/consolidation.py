@@ -28,6 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from cdis_toolkit.core.merging import (
+    consistent_counts,
     indicator,
     join_pairs,
     overlapping_pairs,
@@ -118,17 +119,31 @@ def _apply_splits(counts: sp.csr_matrix, mask: sp.csr_matrix) -> sp.csr_matrix:
 
 
 def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndarray,
-                tau_iomin3d: float, tau_co: float, min_support: int) -> Consolidated:
+                tau_iomin3d: float, tau_co: float, min_support: int,
+                seen: tuple[np.ndarray, np.ndarray] | None = None,
+                min_ratio: float = 0.0) -> Consolidated:
     """Stage 3 over instances with association ``counts`` and frame ``presence``;
-    ``weights`` vertices per superpoint (set sizes count vertices, as in stage 2)."""
+    ``weights`` vertices per superpoint (set sizes count vertices, as in stage 2).
+
+    With ``seen`` (frame, superpoint pairs sorted by frame) and ``min_ratio`` > 0, the
+    sets of merged instances keep the consistency rule of stage 2
+    (:func:`~cdis_toolkit.core.merging.consistent_counts`): an instance that took in a
+    short-lived identity (a mask that joined a picture and its wall in two frames) does
+    not carry that identity's stray claims in its set.
+    """
     counts = counts.tocsr()
     presence = presence.tocsr()
     num = counts.shape[0]
     instance_of_identity = np.arange(num, dtype=np.int64)
     rounds = merges_total = splits_total = 0
     removed = sp.csr_matrix(counts.shape, dtype=np.int64)
+    merged_any = False
     while True:
-        sets = superpoint_sets(counts, min_support)
+        if merged_any and seen is not None and min_ratio > 0:
+            sets = superpoint_sets(consistent_counts(counts, presence, seen[0], seen[1],
+                                                     min_ratio), min_support)
+        else:
+            sets = superpoint_sets(counts, min_support)
         merges, splits = _round(sets, presence, weights, tau_iomin3d, tau_co)
         if not merges and not splits:
             break
@@ -146,6 +161,7 @@ def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndar
             presence.data[:] = 1
             removed = (to_group @ removed).tocsr()
             instance_of_identity = groups[instance_of_identity]
+            merged_any = True
         merges_total += len(merges)
         splits_total += len(splits)
     removed.data[:] = 1

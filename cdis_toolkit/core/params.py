@@ -89,6 +89,9 @@ class CdisParams:
     """Instance pairs whose superpoint IoMin exceeds this are consolidated."""
     tau_co: float = 0.5
     """Temporal co-occurrence above this: two objects (split); otherwise one (merge)."""
+    consistent_consolidation: bool = True
+    """Stage 3: the sets of merged instances keep the consistency rule of
+    ``min_association_ratio`` (not in the paper; see docs/method.md)."""
     split_vote_share: float = 0.4
     """Final vote: a stage-3 split takes a superpoint from the larger instance when another
     instance claimed it in at least this share of the frames that see it (0 = the vote
@@ -99,7 +102,11 @@ class CdisParams:
     """Instance confidence rule, one of ``SCORINGS``."""
     # -- after the final vote --------------------------------------------------------------
     completion_cell: float = 0.05
-    """Completion: superpoints with vertices in one grid cell of this size (m) touch."""
+    """Completion: superpoints with vertices in one grid cell of this size (m) touch (when
+    no faces are given, or ``completion_faces`` is off)."""
+    completion_faces: bool = True
+    """Completion: superpoints touch where a mesh edge joins them, when the mesh's faces are
+    given (see :mod:`cdis_toolkit.core.completion`)."""
     # -- stage switches (ablations) ------------------------------------------------------
     tracking: bool = True
     merging: bool = True
@@ -209,6 +216,7 @@ PRESETS: dict[str, CdisParams] = {
         min_track_frames=3,
         min_association_ratio=0.0,
         split_vote_share=0.0,
+        consistent_consolidation=False,
         completion=False,
     ),
 }

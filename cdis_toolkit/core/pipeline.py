@@ -20,7 +20,11 @@ import numpy as np
 import scipy.sparse as sp
 
 from cdis_toolkit.core.association import Associations, associate_superpoints
-from cdis_toolkit.core.completion import complete_unseen, touching_superpoints
+from cdis_toolkit.core.completion import (
+    adjacent_superpoints,
+    complete_unseen,
+    touching_superpoints,
+)
 from cdis_toolkit.core.consolidation import Consolidated, consolidate, honour_splits, vote
 from cdis_toolkit.core.depth import checked_depth_scale
 from cdis_toolkit.core.labels import FrameLabels, index_labels
@@ -113,6 +117,21 @@ def _check_inputs(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
     depth = np.ascontiguousarray(depth, dtype=np.uint16 if scale > 0 else np.float32)
     labels = np.ascontiguousarray(labels)
     return depth, scale, labels, pose, vertex, np.ascontiguousarray(segment, dtype=np.int64)
+
+
+def _checked_faces(faces: np.ndarray | None, num_vertices: int) -> np.ndarray | None:
+    """The faces as int64 Fx3, or None when there are none (a point cloud)."""
+    if faces is None:
+        return None
+    face = np.asarray(faces)
+    if face.size == 0:
+        return None
+    if face.ndim != 2 or face.shape[1] != 3 or not np.issubdtype(face.dtype, np.integer):
+        raise InputError(f"faces must be Fx3 integer vertex indices, not {face.dtype} of "
+                         f"shape {face.shape}")
+    if face.min() < 0 or face.max() >= num_vertices:
+        raise InputError(f"faces index vertices outside 0..{num_vertices - 1}")
+    return np.ascontiguousarray(face, dtype=np.int64)
 
 
 def _empty_result(num_vertices: int, num_superpoints: int, counts: dict[str, int],
@@ -220,10 +239,13 @@ def _instances(evidence: _Evidence, identity: np.ndarray, result: Consolidated,
     return instance_ids, superpoint_instances.astype(np.int32), scores.astype(np.float32)
 
 
-def _completed(vertex: np.ndarray, segment: np.ndarray, superpoint_instances: np.ndarray,
-               seen_superpoint: np.ndarray, num_instances: int, params: CdisParams,
-               counts: dict[str, int]) -> tuple[np.ndarray, np.ndarray]:
-    """Never-seen superpoints take their neighbours' instance: (per vertex, per superpoint)."""
+def _completed(vertex: np.ndarray, face: np.ndarray | None, segment: np.ndarray,
+               superpoint_instances: np.ndarray, seen_superpoint: np.ndarray,
+               num_instances: int, params: CdisParams, counts: dict[str, int]
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Never-seen superpoints take their neighbours' instance: (per vertex, per superpoint).
+    Neighbours by the mesh's edges where ``face`` is given and ``completion_faces`` on, else
+    by distance."""
     num_superpoints = len(superpoint_instances)
     seen = np.zeros(num_superpoints, dtype=bool)
     seen[seen_superpoint] = True
@@ -231,8 +253,11 @@ def _completed(vertex: np.ndarray, segment: np.ndarray, superpoint_instances: np
     if not todo.any() or num_instances == 0:
         counts["superpoints_completed"] = 0
         return superpoint_instances[segment].astype(np.int32), superpoint_instances
-    contacts = touching_superpoints(vertex, segment, num_superpoints, params.completion_cell,
-                                    among=todo)
+    if face is not None and params.completion_faces:
+        contacts = adjacent_superpoints(face, segment, num_superpoints)
+    else:
+        contacts = touching_superpoints(vertex, segment, num_superpoints,
+                                        params.completion_cell, among=todo)
     completed = complete_unseen(superpoint_instances, seen, contacts, num_instances)
     counts["superpoints_completed"] = int(np.count_nonzero(completed != superpoint_instances))
     instance_ids = completed[segment].astype(np.int32)
@@ -260,7 +285,8 @@ def segment_scene(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
                   intrinsics: Intrinsics, label_maps: np.ndarray | Sequence[np.ndarray],
                   vertices: np.ndarray, superpoints: np.ndarray,
                   params: CdisParams | None = None,
-                  depth_scale: float | None = None) -> CoreResult:
+                  depth_scale: float | None = None,
+                  faces: np.ndarray | None = None) -> CoreResult:
     """Run CDIS on one scene.
 
     ``depths`` float32 TxHxW metres (0 = invalid) or a sequence of HxW maps; with
@@ -270,14 +296,17 @@ def segment_scene(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
     float64 Tx4x4 camera-to-world (OpenCV axes); ``intrinsics`` for the HxW resolution;
     ``label_maps`` integer TxHxW at the SAME resolution as the depths (0 = no mask);
     ``vertices`` float Nx3 world metres; ``superpoints`` int per vertex (0..S-1);
-    ``params`` defaults to the ``paper`` preset. Pass arrays rather than sequences to
-    avoid a copy.
+    ``params`` defaults to the ``paper`` preset; ``faces`` int Fx3 vertex indices of the
+    mesh's triangles, or None (a point cloud): completion then finds the neighbours of a
+    superpoint by distance instead of by the mesh's edges. Pass arrays rather than
+    sequences to avoid a copy.
     """
     params = params or CdisParams()
     start = clock = time.perf_counter()
     timings: dict[str, float] = {}
     depth, scale, labels, pose, vertex, segment = _check_inputs(
         depths, poses, intrinsics, label_maps, vertices, superpoints, depth_scale)
+    face = _checked_faces(faces, len(vertex))
     num_superpoints = int(segment.max()) + 1 if len(segment) else 0
     counts: dict[str, int] = {"frames": depth.shape[0], "vertices": len(vertex),
                               "superpoints": num_superpoints}
@@ -315,7 +344,10 @@ def segment_scene(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
 
     if params.consolidation:
         result = consolidate(identity_counts, identity_presence, sizes, params.tau_iomin3d,
-                             params.tau_co, params.min_supporting_frames)
+                             params.tau_co, params.min_supporting_frames,
+                             (evidence.seen_frame, evidence.seen_superpoint),
+                             params.min_association_ratio if params.consistent_consolidation
+                             else 0.0)
     else:
         result = Consolidated(identity_counts, identity_presence,
                               np.arange(identity_counts.shape[0], dtype=np.int64), 0, 0, 0)
@@ -328,7 +360,8 @@ def segment_scene(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
     clock = lap("voting", clock)
 
     if params.completion:
-        instance_ids, superpoint_instances = _completed(vertex, segment, superpoint_instances,
+        instance_ids, superpoint_instances = _completed(vertex, face, segment,
+                                                        superpoint_instances,
                                                         evidence.seen_superpoint, len(scores),
                                                         params, counts)
     clock = lap("completion", clock)
