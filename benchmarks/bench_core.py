@@ -93,7 +93,8 @@ def split_by_voxels(superpoints: np.ndarray, vertices: np.ndarray, voxel: float)
 
 
 def load_inputs(scene_dir: Path, voxel: float) -> dict:
-    """Depths, label maps (filled in place: no temporary copies), poses, mesh, superpoints."""
+    """Depths, label maps (filled in place: no temporary copies), poses, mesh (vertices and
+    faces, as ``cdis segment`` gives them), superpoints."""
     from cdis_toolkit.masks import read_label_map
     from cdis_toolkit.scene import read_scene
     from cdis_toolkit.superpoints import read_segs_json
@@ -112,7 +113,7 @@ def load_inputs(scene_dir: Path, voxel: float) -> dict:
     superpoints = read_segs_json(scene_dir / "segs.json", mesh.num_vertices)
     return {"depths": depths, "label_maps": labels,
             "poses": np.stack([frame.pose for frame in scene.frames]),
-            "intrinsics": k, "vertices": mesh.vertices,
+            "intrinsics": k, "vertices": mesh.vertices, "faces": mesh.faces,
             "superpoints": split_by_voxels(superpoints, mesh.vertices, voxel),
             "name": scene.name}
 

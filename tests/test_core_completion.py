@@ -72,14 +72,18 @@ def test_completion_labels_the_box_faces_no_frame_sees() -> None:
     assert np.array_equal(again.instance_ids, with_completion.instance_ids)
 
 
-def test_adjacent_superpoints_count_each_mesh_edge_once() -> None:
-    # two triangles sharing the edge 1-2; vertices 0, 1 in superpoint 0, 2, 3 in 1
-    faces = np.array([[0, 1, 2], [2, 1, 3]])
-    superpoints = np.array([0, 0, 1, 1])
+def test_adjacent_superpoints_count_the_face_edges_between_them() -> None:
+    # two triangles sharing the edge 1-2; vertices 0, 1 in superpoint 0, 2, 3 in 1, and a
+    # third triangle of superpoint 2 alone
+    faces = np.array([[0, 1, 2], [2, 1, 3], [4, 5, 6]])
+    superpoints = np.array([0, 0, 1, 1, 2, 2, 2])
     contacts = adjacent_superpoints(faces, superpoints, 3).toarray()
-    # edges across: 0-2, 1-2 (shared by both faces: once), 1-3
-    assert contacts.tolist() == [[0, 3, 0], [3, 0, 0], [0, 0, 0]]
-    assert adjacent_superpoints(np.zeros((0, 3), np.int64), superpoints, 2).nnz == 0
+    # edges across: 0-2 (one face), 1-2 (both faces), 1-3 (one face)
+    assert contacts.tolist() == [[0, 4, 0], [4, 0, 0], [0, 0, 0]]
+    assert adjacent_superpoints(np.zeros((0, 3), np.int64), superpoints, 3).nnz == 0
+    # only the contacts of the superpoints asked for
+    only = adjacent_superpoints(faces, superpoints, 3, among=np.array([False, False, True]))
+    assert only.nnz == 0
 
 
 def _grid(size: float, step: float, z: float, offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:

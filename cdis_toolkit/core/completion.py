@@ -77,26 +77,26 @@ def touching_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_supe
     return total.tocsr()
 
 
-def adjacent_superpoints(faces: np.ndarray, superpoints: np.ndarray,
-                         num_superpoints: int) -> sp.csr_matrix:
-    """Symmetric S x S contact weights (int64): mesh edges that join two superpoints.
+def adjacent_superpoints(faces: np.ndarray, superpoints: np.ndarray, num_superpoints: int,
+                         among: np.ndarray | None = None) -> sp.csr_matrix:
+    """Symmetric S x S contact weights (int64): the face edges that join two superpoints.
 
-    ``faces`` int Fx3 vertex indices (triangles), ``superpoints`` int64 per vertex. Each
-    undirected edge counts once, however many faces share it.
+    ``faces`` int Fx3 vertex indices (triangles), ``superpoints`` int64 per vertex. An edge
+    counts once for each face it borders (twice inside the mesh, once on its border).
+    ``among`` (bool per superpoint): only the contacts of these superpoints are needed;
+    the others are left out (for speed).
     """
-    faces = np.asarray(faces, np.int64).reshape(-1, 3)
-    first = faces.ravel()
-    second = faces[:, [1, 2, 0]].ravel()
-    a, b = superpoints[first], superpoints[second]
+    corners = superpoints[np.asarray(faces).reshape(-1, 3)]
+    a = corners.ravel()
+    b = corners[:, [1, 2, 0]].ravel()
     across = a != b
-    low = np.minimum(first[across], second[across])
-    high = np.maximum(first[across], second[across])
-    num_vertices = len(superpoints)
-    edges = np.unique(low * num_vertices + high)
-    a, b = superpoints[edges // num_vertices], superpoints[edges % num_vertices]
-    ones = np.ones(len(edges), np.int64)
-    half = sp.csr_matrix((ones, (a, b)), shape=(num_superpoints, num_superpoints))
-    total = (half + half.T).tocsr()
+    if among is not None:
+        wanted = np.asarray(among, bool)
+        across &= wanted[a] | wanted[b]
+    a, b = a[across], b[across]
+    ones = np.ones(2 * len(a), np.int64)
+    total = sp.csr_matrix((ones, (np.concatenate([a, b]), np.concatenate([b, a]))),
+                          shape=(num_superpoints, num_superpoints))
     total.sum_duplicates()
     return total
 

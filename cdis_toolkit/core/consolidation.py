@@ -118,6 +118,21 @@ def _apply_splits(counts: sp.csr_matrix, mask: sp.csr_matrix) -> sp.csr_matrix:
     return result
 
 
+def _merged_consistent(filtered: sp.csr_matrix, counts: sp.csr_matrix, presence: sp.csr_matrix,
+                       merged: np.ndarray, seen: tuple[np.ndarray, np.ndarray],
+                       min_ratio: float) -> sp.csr_matrix:
+    """``filtered`` with the rows of ``merged`` instances replaced by their summed
+    ``counts`` through the consistency rule."""
+    rows = np.flatnonzero(merged)
+    if len(rows) == 0:
+        return filtered
+    fresh = consistent_counts(counts[rows], presence[rows], seen[0], seen[1], min_ratio)
+    keep = sp.diags((~merged).astype(np.int64), format="csr", dtype=np.int64)
+    place = sp.csr_matrix((np.ones(len(rows), np.int64), (rows, np.arange(len(rows)))),
+                          shape=(counts.shape[0], len(rows)))
+    return (keep @ filtered + place @ fresh).tocsr()
+
+
 def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndarray,
                 tau_iomin3d: float, tau_co: float, min_support: int,
                 seen: tuple[np.ndarray, np.ndarray] | None = None,
@@ -137,19 +152,20 @@ def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndar
     instance_of_identity = np.arange(num, dtype=np.int64)
     rounds = merges_total = splits_total = 0
     removed = sp.csr_matrix(counts.shape, dtype=np.int64)
-    merged_any = False
+    consistent = seen is not None and min_ratio > 0
+    # the counts the sets are taken from: ``counts`` itself, or with the consistency rule
+    # applied to the instances that merged (the others' counts are consistent already: the
+    # rule depends on an instance's frames, which only a merge changes)
+    filtered = counts
     while True:
-        if merged_any and seen is not None and min_ratio > 0:
-            sets = superpoint_sets(consistent_counts(counts, presence, seen[0], seen[1],
-                                                     min_ratio), min_support)
-        else:
-            sets = superpoint_sets(counts, min_support)
+        sets = superpoint_sets(filtered, min_support)
         merges, splits = _round(sets, presence, weights, tau_iomin3d, tau_co)
         if not merges and not splits:
             break
         rounds += 1
         mask = _split_mask(sets, splits)
         counts = _apply_splits(counts, mask)
+        filtered = _apply_splits(filtered, mask) if consistent else counts
         removed = (removed + mask).tocsr()
         if merges:
             a = np.array([pair[0] for pair in merges], dtype=np.int64)
@@ -161,7 +177,13 @@ def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndar
             presence.data[:] = 1
             removed = (to_group @ removed).tocsr()
             instance_of_identity = groups[instance_of_identity]
-            merged_any = True
+            if consistent:
+                assert seen is not None
+                filtered = _merged_consistent((to_group @ filtered).tocsr(), counts, presence,
+                                              np.bincount(groups, minlength=num) > 1, seen,
+                                              min_ratio)
+            else:
+                filtered = counts
         merges_total += len(merges)
         splits_total += len(splits)
     removed.data[:] = 1

@@ -120,7 +120,7 @@ def _check_inputs(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
 
 
 def _checked_faces(faces: np.ndarray | None, num_vertices: int) -> np.ndarray | None:
-    """The faces as int64 Fx3, or None when there are none (a point cloud)."""
+    """The faces as int32 or int64 Fx3, or None when there are none (a point cloud)."""
     if faces is None:
         return None
     face = np.asarray(faces)
@@ -131,7 +131,9 @@ def _checked_faces(faces: np.ndarray | None, num_vertices: int) -> np.ndarray | 
                          f"shape {face.shape}")
     if face.min() < 0 or face.max() >= num_vertices:
         raise InputError(f"faces index vertices outside 0..{num_vertices - 1}")
-    return np.ascontiguousarray(face, dtype=np.int64)
+    if face.dtype not in (np.int32, np.int64):
+        face = face.astype(np.int64)
+    return np.ascontiguousarray(face)  # int32 faces (a Mesh's) index as they are
 
 
 def _empty_result(num_vertices: int, num_superpoints: int, counts: dict[str, int],
@@ -254,7 +256,7 @@ def _completed(vertex: np.ndarray, face: np.ndarray | None, segment: np.ndarray,
         counts["superpoints_completed"] = 0
         return superpoint_instances[segment].astype(np.int32), superpoint_instances
     if face is not None and params.completion_faces:
-        contacts = adjacent_superpoints(face, segment, num_superpoints)
+        contacts = adjacent_superpoints(face, segment, num_superpoints, among=todo)
     else:
         contacts = touching_superpoints(vertex, segment, num_superpoints,
                                         params.completion_cell, among=todo)
