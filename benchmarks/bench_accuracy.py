@@ -41,6 +41,9 @@ CONFIGURATIONS: dict[str, tuple[str, list[str]]] = {
     "no-additions": ("paper, completion and split vote off",
                      ["--param", "completion=false", "--param", "split_vote_share=0"]),
     "no-occlusion": ("paper, mesh occlusion off", ["--param", "occlusion_tolerance=0"]),
+    "no-faces": ("paper, completion by distance", ["--param", "completion_faces=false"]),
+    "no-consistent": ("paper, merged stage-3 sets unfiltered",
+                      ["--param", "consistent_consolidation=false"]),
 }
 """Key: (row label, ``cdis segment`` flags)."""
 

@@ -178,3 +178,26 @@ def test_split_vote_share_keeps_perfect_scenes_perfect(share: float) -> None:
                            scene["vertices"], scene["superpoints"],
                            dataclasses.replace(SMALL, split_vote_share=share))
     assert result.num_instances == len(BOXES)
+
+
+def test_segment_scene_completes_by_the_faces_it_is_given() -> None:
+    # faces that join no two superpoints (triangles within each): completion then finds no
+    # neighbours and labels nothing, where by distance it labels the faces no frame sees
+    scene = rendered_scene(frames=8)
+    args = (scene["depths"], scene["poses"], K, scene["labels"], scene["vertices"],
+            scene["superpoints"])
+    by_distance = segment_scene(*args, SMALL)
+    assert by_distance.counts["superpoints_completed"] > 0
+    assert by_distance.counts["completion_by_faces"] == 0
+    order = np.argsort(scene["superpoints"], kind="stable")
+    same = scene["superpoints"][order]
+    triple = np.flatnonzero(same[:-2] == same[2:])  # three consecutive of one superpoint
+    faces = np.stack([order[triple], order[triple + 1], order[triple + 2]], axis=1)
+    for dtype in (np.int32, np.int64):
+        isolated = segment_scene(*args, SMALL, faces=faces.astype(dtype))
+        assert isolated.counts["completion_by_faces"] == 1
+        assert isolated.counts["superpoints_completed"] == 0
+    with pytest.raises(InputError, match="faces index vertices outside"):
+        segment_scene(*args, SMALL, faces=-faces[:1] - 1)
+    with pytest.raises(InputError, match="faces must be Fx3"):
+        segment_scene(*args, SMALL, faces=np.zeros((0, 3), np.float32))

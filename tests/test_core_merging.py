@@ -172,3 +172,57 @@ def test_a_merged_instance_keeps_the_consistency_rule_and_does_not_swallow_the_w
     # min_ratio 0 is the paper's stage 3
     off = consolidate(counts, presence, WEIGHTS, 0.8, 0.5, 1, (seen_frame, seen_superpoint))
     np.testing.assert_array_equal(off.instance_of_identity, plain.instance_of_identity)
+
+
+def _consolidate_reference(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndarray,
+                           tau_iomin3d: float, tau_co: float, min_support: int,
+                           seen: tuple[np.ndarray, np.ndarray], min_ratio: float
+                           ) -> tuple[np.ndarray, sp.csr_matrix]:
+    """Stage 3 with the consistency rule applied to every instance in every round: what
+    ``consolidate`` computes more cheaply (instances of identities, summed counts)."""
+    from cdis_toolkit.core.consolidation import _apply_splits, _round, _split_mask
+    from cdis_toolkit.core.merging import indicator
+
+    counts, presence = counts.tocsr(), presence.tocsr()
+    of_identity = np.arange(counts.shape[0])
+    while True:
+        sets = superpoint_sets(consistent_counts(counts, presence, *seen, min_ratio),
+                               min_support)
+        merges, splits = _round(sets, presence, weights, tau_iomin3d, tau_co)
+        if not merges and not splits:
+            return of_identity, counts
+        counts = _apply_splits(counts, _split_mask(sets, splits))
+        if merges:
+            groups, num = join_pairs(counts.shape[0], np.array([m[0] for m in merges]),
+                                     np.array([m[1] for m in merges]))
+            to_group = indicator(groups, num)
+            counts = (to_group @ counts).tocsr()
+            presence = (to_group @ presence).tocsr()
+            presence.data[:] = 1
+            of_identity = groups[of_identity]
+
+
+def test_consistent_stage_3_equals_the_rule_applied_to_every_instance_every_round() -> None:
+    rng = np.random.default_rng(7)
+    merged = 0
+    for _ in range(150):
+        instances, superpoints, frames = (int(rng.integers(2, 12)), int(rng.integers(3, 15)),
+                                          int(rng.integers(4, 30)))
+        presence = (rng.random((instances, frames)) < rng.uniform(0.1, 0.6)).astype(np.int64)
+        seen = rng.random((frames, superpoints)) < 0.7
+        counts = np.zeros((instances, superpoints), np.int64)
+        for i in range(instances):
+            for t in np.flatnonzero(presence[i]):
+                counts[i] += seen[t] & (rng.random(superpoints) < rng.uniform(0.05, 0.8))
+        pairs = tuple(a.astype(np.int64) for a in np.nonzero(seen))
+        weights = rng.integers(1, 50, superpoints)
+        ratio, support = float(rng.choice([0.2, 0.35, 0.5])), int(rng.integers(1, 3))
+        tau_iomin, tau_co = float(rng.uniform(0.3, 0.9)), float(rng.uniform(0.2, 0.6))
+        args = (sp.csr_matrix(counts), sp.csr_matrix(presence), weights, tau_iomin, tau_co,
+                support)
+        got = consolidate(*args, pairs, ratio)
+        of_identity, summed = _consolidate_reference(*args, pairs, ratio)
+        np.testing.assert_array_equal(got.instance_of_identity, of_identity)
+        assert (got.counts != summed).nnz == 0
+        merged += got.merges > 0
+    assert merged > 30  # the cases exercise merges, not only splits

@@ -10,8 +10,9 @@ superpoints around it:
 - *unseen*: the superpoint never had ``min_visible_vertices`` visible vertices in any frame
   (seen superpoints that no mask claimed are left alone: the camera saw them unmasked);
 - *neighbours*: with the mesh's faces, two superpoints touch where a mesh edge joins a
-  vertex of one to a vertex of the other, and the number of such edges weighs the contact
-  (:func:`adjacent_superpoints`); without faces (a point cloud, or ``completion_faces``
+  vertex of one to a vertex of the other, and the faces along such edges weigh the contact
+  (:func:`adjacent_superpoints`; a superpoint that no edge joins to another, a separate
+  part of the mesh, has no neighbours and stays unlabelled); without faces (a point cloud, or ``completion_faces``
   off), they touch when vertices of both fall in one cell of a grid of ``completion_cell``
   metres (two grids, offset by half a cell), and the number of shared cells weighs it
   (:func:`touching_superpoints`). Distance cannot tell an object's hidden bottom from the

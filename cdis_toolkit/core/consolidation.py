@@ -122,15 +122,26 @@ def _merged_consistent(filtered: sp.csr_matrix, counts: sp.csr_matrix, presence:
                        merged: np.ndarray, seen: tuple[np.ndarray, np.ndarray],
                        min_ratio: float) -> sp.csr_matrix:
     """``filtered`` with the rows of ``merged`` instances replaced by their summed
-    ``counts`` through the consistency rule."""
+    ``counts`` through the consistency rule (rows spliced as arrays: the instances that
+    merged in a round are few)."""
     rows = np.flatnonzero(merged)
     if len(rows) == 0:
         return filtered
     fresh = consistent_counts(counts[rows], presence[rows], seen[0], seen[1], min_ratio)
-    keep = sp.diags((~merged).astype(np.int64), format="csr", dtype=np.int64)
-    place = sp.csr_matrix((np.ones(len(rows), np.int64), (rows, np.arange(len(rows)))),
-                          shape=(counts.shape[0], len(rows)))
-    return (keep @ filtered + place @ fresh).tocsr()
+    filtered = filtered.tocsr()
+    filtered.sort_indices()
+    old_lengths = np.diff(filtered.indptr)
+    old_rows = np.repeat(np.arange(filtered.shape[0]), old_lengths)
+    kept = ~merged[old_rows]
+    new_rows = rows[np.repeat(np.arange(len(rows)), np.diff(fresh.indptr))]
+    row = np.concatenate([old_rows[kept], new_rows])
+    order = np.argsort(row, kind="stable")  # each row's columns stay sorted
+    lengths = np.bincount(row, minlength=filtered.shape[0])
+    indptr = np.zeros(filtered.shape[0] + 1, dtype=np.int64)
+    np.cumsum(lengths, out=indptr[1:])
+    indices = np.concatenate([filtered.indices[kept], fresh.indices])[order]
+    data = np.concatenate([filtered.data[kept], fresh.data.astype(filtered.dtype)])[order]
+    return sp.csr_matrix((data, indices, indptr), shape=filtered.shape)
 
 
 def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndarray,
@@ -140,11 +151,13 @@ def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndar
     """Stage 3 over instances with association ``counts`` and frame ``presence``;
     ``weights`` vertices per superpoint (set sizes count vertices, as in stage 2).
 
-    With ``seen`` (frame, superpoint pairs sorted by frame) and ``min_ratio`` > 0, the
-    sets of merged instances keep the consistency rule of stage 2
-    (:func:`~cdis_toolkit.core.merging.consistent_counts`): an instance that took in a
-    short-lived identity (a mask that joined a picture and its wall in two frames) does
-    not carry that identity's stray claims in its set.
+    With ``seen`` (frame, superpoint pairs sorted by frame) and ``min_ratio`` > 0, the sets
+    keep the consistency rule of stage 2
+    (:func:`~cdis_toolkit.core.merging.consistent_counts`) as instances merge: an instance
+    that took in a short-lived identity (a mask that joined a picture and its wall in two
+    frames) does not carry that identity's stray claims in its set. The rule is applied to
+    the input once, then to each merged instance's summed ``counts`` (the others keep
+    their frames, and a split only removes entries, so their sets stay consistent).
     """
     counts = counts.tocsr()
     presence = presence.tocsr()
@@ -153,10 +166,12 @@ def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndar
     rounds = merges_total = splits_total = 0
     removed = sp.csr_matrix(counts.shape, dtype=np.int64)
     consistent = seen is not None and min_ratio > 0
-    # the counts the sets are taken from: ``counts`` itself, or with the consistency rule
-    # applied to the instances that merged (the others' counts are consistent already: the
-    # rule depends on an instance's frames, which only a merge changes)
+    # the counts the sets are taken from: ``counts`` itself, or through the consistency rule
+    # (the pipeline's identities pass it already; the rule is idempotent)
     filtered = counts
+    if consistent:
+        assert seen is not None
+        filtered = consistent_counts(counts, presence, seen[0], seen[1], min_ratio)
     while True:
         sets = superpoint_sets(filtered, min_support)
         merges, splits = _round(sets, presence, weights, tau_iomin3d, tau_co)

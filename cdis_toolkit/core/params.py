@@ -91,7 +91,8 @@ class CdisParams:
     """Temporal co-occurrence above this: two objects (split); otherwise one (merge)."""
     consistent_consolidation: bool = True
     """Stage 3: the sets of merged instances keep the consistency rule of
-    ``min_association_ratio`` (not in the paper; see docs/method.md)."""
+    ``min_association_ratio`` (not in the paper; see docs/method.md; nothing to keep when
+    that ratio is 0)."""
     split_vote_share: float = 0.4
     """Final vote: a stage-3 split takes a superpoint from the larger instance when another
     instance claimed it in at least this share of the frames that see it (0 = the vote
@@ -105,8 +106,8 @@ class CdisParams:
     """Completion: superpoints with vertices in one grid cell of this size (m) touch (when
     no faces are given, or ``completion_faces`` is off)."""
     completion_faces: bool = True
-    """Completion: superpoints touch where a mesh edge joins them, when the mesh's faces are
-    given (see :mod:`cdis_toolkit.core.completion`)."""
+    """Completion: superpoints touch where mesh edges join them, weighted by the faces along
+    those edges, when the mesh's faces are given (see :mod:`cdis_toolkit.core.completion`)."""
     # -- stage switches (ablations) ------------------------------------------------------
     tracking: bool = True
     merging: bool = True

@@ -124,11 +124,11 @@ def _checked_faces(faces: np.ndarray | None, num_vertices: int) -> np.ndarray | 
     if faces is None:
         return None
     face = np.asarray(faces)
-    if face.size == 0:
-        return None
     if face.ndim != 2 or face.shape[1] != 3 or not np.issubdtype(face.dtype, np.integer):
         raise InputError(f"faces must be Fx3 integer vertex indices, not {face.dtype} of "
                          f"shape {face.shape}")
+    if face.size == 0:
+        return None
     if face.min() < 0 or face.max() >= num_vertices:
         raise InputError(f"faces index vertices outside 0..{num_vertices - 1}")
     if face.dtype not in (np.int32, np.int64):
@@ -254,8 +254,12 @@ def _completed(vertex: np.ndarray, face: np.ndarray | None, segment: np.ndarray,
     todo = (superpoint_instances < 0) & ~seen
     if not todo.any() or num_instances == 0:
         counts["superpoints_completed"] = 0
+        counts["completion_by_faces"] = int(face is not None and params.completion_faces)
         return superpoint_instances[segment].astype(np.int32), superpoint_instances
-    if face is not None and params.completion_faces:
+    by_faces = face is not None and params.completion_faces
+    counts["completion_by_faces"] = int(by_faces)
+    if by_faces:
+        assert face is not None
         contacts = adjacent_superpoints(face, segment, num_superpoints, among=todo)
     else:
         contacts = touching_superpoints(vertex, segment, num_superpoints,
