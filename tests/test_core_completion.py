@@ -201,3 +201,21 @@ def test_segment_scene_completes_by_the_faces_it_is_given() -> None:
         segment_scene(*args, SMALL, faces=-faces[:1] - 1)
     with pytest.raises(InputError, match="faces must be Fx3"):
         segment_scene(*args, SMALL, faces=np.zeros((0, 3), np.float32))
+
+
+def test_a_surface_continued_behind_another_is_completed_like_an_unseen_one() -> None:
+    # the part of a table top under a box: seen only through the box, its association
+    # dropped by the continuation rule; completion gives it the table around it
+    from cdis_toolkit.core.pipeline import _completed
+
+    vertices, superpoints = _line_of_superpoints(3)
+    instances = np.array([0, -1, 0])
+    seen_superpoint = np.array([0, 1, 2])  # all three seen in some frame
+    continued = np.array([False, True, False])
+    counts: dict[str, int] = {}
+    _, plain = _completed(vertices, None, superpoints, instances, seen_superpoint, 1, SMALL,
+                          counts)
+    assert plain.tolist() == [0, -1, 0] and counts["superpoints_completed"] == 0
+    _, done = _completed(vertices, None, superpoints, instances, seen_superpoint, 1, SMALL,
+                         counts, continued)
+    assert done.tolist() == [0, 0, 0] and counts["superpoints_completed"] == 1

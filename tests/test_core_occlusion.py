@@ -120,7 +120,8 @@ def test_a_superpoint_hidden_whole_keeps_its_vertices() -> None:
 
 def test_a_hidden_patch_that_continues_the_seen_wall_is_associated_with_nothing() -> None:
     """The wall patch behind the middle of a picture is coplanar with the wall seen around
-    the picture: it is seen (so completion leaves it alone) but no mask claims it."""
+    the picture: it is seen, no mask claims it, and it is marked as continuing the wall (so
+    that completion may give it the instance around it)."""
     scene = _patch_behind(_scene(), with_wall=True)
     behind = 3
     off = _associate(scene, dataclasses.replace(PARAMS, occlusion_tolerance=0.0))
@@ -128,6 +129,8 @@ def test_a_hidden_patch_that_continues_the_seen_wall_is_associated_with_nothing(
     assert _mask_of(off, behind, scene, PARAMS) == 1
     assert _mask_of(on, behind, scene, PARAMS) == 0
     assert behind in on.seen_superpoint.tolist()
+    assert on.continued is not None and np.flatnonzero(on.continued).tolist() == [behind]
+    assert off.continued is None
 
 
 def test_a_face_beside_a_convex_edge_is_not_hidden() -> None:

@@ -77,6 +77,9 @@ class Associations:
     the footprint. ``seen_frame``/``seen_superpoint`` (int64, sorted by frame then
     superpoint): every (frame, superpoint) where the superpoint had at least
     ``min_visible_vertices`` visible vertices (after the occlusion rule), associated or not.
+    ``continued`` (bool per superpoint, None without the occlusion rule): the superpoints
+    associated only while hidden whole that continue a surface seen in its own right (the
+    continuation rule); their associations are dropped, and completion may label them.
     """
 
     frame: np.ndarray
@@ -85,6 +88,7 @@ class Associations:
     share: np.ndarray
     seen_frame: np.ndarray
     seen_superpoint: np.ndarray
+    continued: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.frame)
@@ -372,6 +376,7 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
     else:
         frame = superpoint = slot = seen_frame = seen_superpoint = np.zeros(0, dtype=np.int64)
         share_all = np.zeros(0, dtype=np.float32)
+    continued = None
     if occlusion > 0 and len(superpoint):
         behind = np.zeros(num_superpoints, dtype=bool)
         behind[superpoint] = True
@@ -379,10 +384,12 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
         if behind.any():
             hidden_surface = _continuations(vertices, superpoints, centres, planes, opened,
                                             behind, params.completion_cell)
+            continued = hidden_surface
             keep = ~hidden_surface[superpoint]
             frame, superpoint, slot, share_all = (frame[keep], superpoint[keep], slot[keep],
                                                   share_all[keep])
-    return Associations(frame, superpoint, slot, share_all, seen_frame, seen_superpoint)
+    return Associations(frame, superpoint, slot, share_all, seen_frame, seen_superpoint,
+                        continued)
 
 
 def _continuations(vertices: np.ndarray, superpoints: np.ndarray, centres: np.ndarray,

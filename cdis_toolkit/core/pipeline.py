@@ -243,14 +243,18 @@ def _instances(evidence: _Evidence, identity: np.ndarray, result: Consolidated,
 
 def _completed(vertex: np.ndarray, face: np.ndarray | None, segment: np.ndarray,
                superpoint_instances: np.ndarray, seen_superpoint: np.ndarray,
-               num_instances: int, params: CdisParams, counts: dict[str, int]
-               ) -> tuple[np.ndarray, np.ndarray]:
+               num_instances: int, params: CdisParams, counts: dict[str, int],
+               continued: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Never-seen superpoints take their neighbours' instance: (per vertex, per superpoint).
     Neighbours by the mesh's edges where ``face`` is given and ``completion_faces`` on, else
-    by distance."""
+    by distance. ``continued`` (bool per superpoint, or None): the surfaces the occlusion
+    rule found continuing behind another (see :func:`associate_superpoints`); seen only
+    through that surface, they count as unseen here."""
     num_superpoints = len(superpoint_instances)
     seen = np.zeros(num_superpoints, dtype=bool)
     seen[seen_superpoint] = True
+    if continued is not None:
+        seen &= ~continued  # seen only behind another surface: completion may label them
     todo = (superpoint_instances < 0) & ~seen
     if not todo.any() or num_instances == 0:
         counts["superpoints_completed"] = 0
@@ -369,7 +373,7 @@ def segment_scene(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
         instance_ids, superpoint_instances = _completed(vertex, face, segment,
                                                         superpoint_instances,
                                                         evidence.seen_superpoint, len(scores),
-                                                        params, counts)
+                                                        params, counts, assoc.continued)
     clock = lap("completion", clock)
     instance_ids, superpoint_instances, scores = _numbered_by_first_vertex(
         instance_ids, superpoint_instances, scores)
