@@ -382,10 +382,9 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
         behind[superpoint] = True
         behind &= ~opened
         if behind.any():
-            hidden_surface = _continuations(vertices, superpoints, centres, planes, opened,
-                                            behind, params.completion_cell)
-            continued = hidden_surface
-            keep = ~hidden_surface[superpoint]
+            continued = _continuations(vertices, superpoints, centres, planes, opened,
+                                       behind, params.completion_cell)
+            keep = ~continued[superpoint]
             frame, superpoint, slot, share_all = (frame[keep], superpoint[keep], slot[keep],
                                                   share_all[keep])
     return Associations(frame, superpoint, slot, share_all, seen_frame, seen_superpoint,

@@ -12,10 +12,10 @@ superpoints around it:
 - *neighbours*: with the mesh's faces, two superpoints touch where a mesh edge joins a
   vertex of one to a vertex of the other, and the faces along such edges weigh the contact
   (:func:`adjacent_superpoints`; a superpoint that no edge joins to another, a separate
-  part of the mesh, has no neighbours and stays unlabelled); without faces (a point cloud, or ``completion_faces``
-  off), they touch when vertices of both fall in one cell of a grid of ``completion_cell``
-  metres (two grids, offset by half a cell), and the number of shared cells weighs it
-  (:func:`touching_superpoints`). Distance cannot tell an object's hidden bottom from the
+  part of the mesh, has no neighbours and stays unlabelled); without faces (a point cloud,
+  or ``completion_faces`` off), they touch when vertices of both fall in one cell of a grid
+  of ``completion_cell`` metres (two grids, offset by half a cell), and the number of
+  shared cells weighs it (:func:`touching_superpoints`). Distance cannot tell an object's hidden bottom from the
   floor it stands on (both lie in one plane) nor a panel's back from the wall behind it;
   the mesh's edges can, wherever the two are separate surfaces;
 - *vote*: over its touching neighbours, each labelled one votes for its instance, each seen

@@ -165,13 +165,10 @@ def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndar
     instance_of_identity = np.arange(num, dtype=np.int64)
     rounds = merges_total = splits_total = 0
     removed = sp.csr_matrix(counts.shape, dtype=np.int64)
-    consistent = seen is not None and min_ratio > 0
+    rule = seen if min_ratio > 0 else None
     # the counts the sets are taken from: ``counts`` itself, or through the consistency rule
     # (the pipeline's identities pass it already; the rule is idempotent)
-    filtered = counts
-    if consistent:
-        assert seen is not None
-        filtered = consistent_counts(counts, presence, seen[0], seen[1], min_ratio)
+    filtered = counts if rule is None else consistent_counts(counts, presence, *rule, min_ratio)
     while True:
         sets = superpoint_sets(filtered, min_support)
         merges, splits = _round(sets, presence, weights, tau_iomin3d, tau_co)
@@ -180,7 +177,7 @@ def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndar
         rounds += 1
         mask = _split_mask(sets, splits)
         counts = _apply_splits(counts, mask)
-        filtered = _apply_splits(filtered, mask) if consistent else counts
+        filtered = counts if rule is None else _apply_splits(filtered, mask)
         removed = (removed + mask).tocsr()
         if merges:
             a = np.array([pair[0] for pair in merges], dtype=np.int64)
@@ -192,13 +189,9 @@ def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndar
             presence.data[:] = 1
             removed = (to_group @ removed).tocsr()
             instance_of_identity = groups[instance_of_identity]
-            if consistent:
-                assert seen is not None
-                filtered = _merged_consistent((to_group @ filtered).tocsr(), counts, presence,
-                                              np.bincount(groups, minlength=num) > 1, seen,
-                                              min_ratio)
-            else:
-                filtered = counts
+            filtered = counts if rule is None else _merged_consistent(
+                (to_group @ filtered).tocsr(), counts, presence,
+                np.bincount(groups, minlength=num) > 1, rule, min_ratio)
         merges_total += len(merges)
         splits_total += len(splits)
     removed.data[:] = 1

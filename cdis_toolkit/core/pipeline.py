@@ -256,15 +256,13 @@ def _completed(vertex: np.ndarray, face: np.ndarray | None, segment: np.ndarray,
     if continued is not None:
         seen &= ~continued  # seen only behind another surface: completion may label them
     todo = (superpoint_instances < 0) & ~seen
+    edges = face if params.completion_faces else None
+    counts["completion_by_faces"] = int(edges is not None)
     if not todo.any() or num_instances == 0:
         counts["superpoints_completed"] = 0
-        counts["completion_by_faces"] = int(face is not None and params.completion_faces)
         return superpoint_instances[segment].astype(np.int32), superpoint_instances
-    by_faces = face is not None and params.completion_faces
-    counts["completion_by_faces"] = int(by_faces)
-    if by_faces:
-        assert face is not None
-        contacts = adjacent_superpoints(face, segment, num_superpoints, among=todo)
+    if edges is not None:
+        contacts = adjacent_superpoints(edges, segment, num_superpoints, among=todo)
     else:
         contacts = touching_superpoints(vertex, segment, num_superpoints,
                                         params.completion_cell, among=todo)
