@@ -45,7 +45,7 @@
 /* ------------------------------------------------------------------------------------------
  * Arguments: buffers with checked dtype, layout and shape. */
 
-#define MAX_BUFFERS 16
+#define MAX_BUFFERS 24
 
 typedef struct {
     Py_buffer views[MAX_BUFFERS];
@@ -983,9 +983,35 @@ static PyObject *opportunities(PyObject *self, PyObject *args) {
 /* ------------------------------------------------------------------------------------------
  * Association (core/association.py). */
 
+#define NEAR 0.01 /* association._NEAR */
+#define EDGE 1e-9 /* association._EDGE */
+
+/* int(x) of a float as numba compiles it on x86-64 (cvttsd2si): truncation, and the
+ * "integer indefinite" INT64_MIN for NaN and values out of range. */
+static inline int64_t to_int(double x) {
+    if (x >= -9223372036854775808.0 && x < 9223372036854775808.0) {
+        return (int64_t)x;
+    }
+    return INT64_MIN;
+}
+
+/* numba's min(a, b, c) / max(a, b, c): the running value is replaced only when the next
+ * one compares strictly less / greater (so a NaN first stays, a NaN later is passed over). */
+static inline double min3(double a, double b, double c) {
+    double m = b < a ? b : a;
+    return c < m ? c : m;
+}
+
+static inline double max3(double a, double b, double c) {
+    double m = b > a ? b : a;
+    return c > m ? c : m;
+}
+
+
 typedef struct {
     const double *vertices, *centres, *radii, *planes, *world_to_camera;
-    const int64_t *first_vertex, *raw_offsets, *frames;
+    const int64_t *first_vertex, *triangles, *first_triangle, *raw_offsets, *frames;
+    const int8_t *sides;
     DepthMaps depths;
     const void *labels;
     int code;
@@ -1007,8 +1033,8 @@ typedef struct {
 /* The scratch arrays of one call (association._footprints's np.empty / np.zeros). */
 typedef struct {
     ProjectedBlock *block;
-    double *cell_z, *point;
-    int64_t *cell_owner, *point_cell, *point_label, *listed, *listed_first, *touched;
+    double *cell_z, *point, *camera;
+    int64_t *cell_owner, *point_cell, *point_label, *listed, *listed_first, *touched, *stamp;
     unsigned char *hidden;
     int32_t *counts;
 } FootprintScratch;
@@ -1017,6 +1043,8 @@ static void free_scratch(FootprintScratch *scratch) {
     free(scratch->block);
     free(scratch->cell_z);
     free(scratch->point);
+    free(scratch->camera);
+    free(scratch->stamp);
     free(scratch->cell_owner);
     free(scratch->point_cell);
     free(scratch->point_label);
@@ -1033,7 +1061,7 @@ static void *allocate(int64_t count, size_t size) {
 }
 
 static int alloc_scratch(FootprintScratch *scratch, int64_t num_cells, int64_t kept,
-                         int64_t listed, int64_t masks) {
+                         int64_t listed, int64_t masks, int64_t drawn) {
     scratch->block = (ProjectedBlock *)malloc(sizeof(ProjectedBlock));
     scratch->cell_z = (double *)allocate(num_cells, sizeof(double));
     scratch->cell_owner = (int64_t *)allocate(num_cells, sizeof(int64_t));
@@ -1045,7 +1073,12 @@ static int alloc_scratch(FootprintScratch *scratch, int64_t num_cells, int64_t k
     scratch->listed_first = (int64_t *)allocate(listed + 1, sizeof(int64_t));
     scratch->touched = (int64_t *)allocate(masks, sizeof(int64_t));
     scratch->counts = (int32_t *)calloc((size_t)masks, sizeof(int32_t));
-    return scratch->block && scratch->cell_z && scratch->cell_owner && scratch->point &&
+    scratch->camera = (double *)allocate(3 * drawn, sizeof(double));
+    scratch->stamp = (int64_t *)allocate(drawn, sizeof(int64_t));
+    for (int64_t i = 0; scratch->stamp && i < drawn; i++) {
+        scratch->stamp[i] = -1;
+    }
+    return scratch->camera && scratch->stamp && scratch->block && scratch->cell_z && scratch->cell_owner && scratch->point &&
            scratch->point_cell && scratch->point_label && scratch->hidden && scratch->listed &&
            scratch->listed_first && scratch->touched && scratch->counts;
 }
@@ -1111,6 +1144,83 @@ static inline int hidden_by(double x, double y, double z, int64_t s, int64_t own
     return scale > 0.0 && scale * z < z - occlusion;
 }
 
+/* association._facing: whether a superpoint of sides value side may hide something from
+ * a camera at world x, y, z. */
+static inline int facing(int8_t side, const double *plane, double x, double y, double z) {
+    if (side == 0 || side == 2) {
+        return side == 2;
+    }
+    double above = plane[0] * x + plane[1] * y + plane[2] * z - plane[3];
+    return !(above * side > 0.0);
+}
+
+/* association._draw_triangles: z-buffer triangles low..high-1 of superpoint s (corners:
+ * indices into vertices) into the cells; fx..cy the pinhole of the cell grid; camera holds
+ * the cell coordinates and depth of the vertices whose stamp is row. */
+static void draw_triangles(const int64_t *corners, int64_t low, int64_t high, int64_t s,
+                           const double *vertices, const double *m, double *camera,
+                           int64_t *stamp, int64_t row, double fx, double fy, double cx,
+                           double cy, int64_t cells_x, int64_t cells_y, double *cell_z,
+                           int64_t *cell_owner) {
+    for (int64_t f = low; f < high; f++) {
+        const int64_t *t = corners + 3 * f;
+        for (int k = 0; k < 3; k++) {
+            int64_t i = t[k];
+            if (stamp[i] != row) {
+                const double *w = vertices + 3 * i;
+                double vx = w[0], vy = w[1], vz = w[2];
+                double z = m[8] * vx + m[9] * vy + m[10] * vz + m[11];
+                camera[3 * i + 2] = z;
+                if (z >= NEAR) {
+                    double x = m[0] * vx + m[1] * vy + m[2] * vz + m[3];
+                    double y = m[4] * vx + m[5] * vy + m[6] * vz + m[7];
+                    camera[3 * i] = x * fx / z + cx;
+                    camera[3 * i + 1] = y * fy / z + cy;
+                }
+                stamp[i] = row;
+            }
+        }
+        const double *pa = camera + 3 * t[0], *pb = camera + 3 * t[1], *pc = camera + 3 * t[2];
+        double za = pa[2], zb = pb[2], zc = pc[2];
+        if (!(za >= NEAR && zb >= NEAR && zc >= NEAR)) {
+            continue;
+        }
+        double ua = pa[0], va = pa[1], ub = pb[0], vb = pb[1], uc = pc[0], vc = pc[1];
+        int64_t u0 = to_int(ceil(min3(ua, ub, uc)));
+        int64_t u1 = to_int(floor(max3(ua, ub, uc)));
+        int64_t v0 = to_int(ceil(min3(va, vb, vc)));
+        int64_t v1 = to_int(floor(max3(va, vb, vc)));
+        u0 = u0 > 0 ? u0 : 0;
+        u1 = u1 < cells_x - 1 ? u1 : cells_x - 1;
+        v0 = v0 > 0 ? v0 : 0;
+        v1 = v1 < cells_y - 1 ? v1 : cells_y - 1;
+        if (u0 > u1 || v0 > v1) {
+            continue;
+        }
+        double area = (ub - ua) * (vc - va) - (vb - va) * (uc - ua);
+        if (area == 0.0) {
+            continue;
+        }
+        double inverse = 1.0 / area;
+        for (int64_t y = v0; y < v1 + 1; y++) {
+            for (int64_t x = u0; x < u1 + 1; x++) {
+                double w0 = ((ub - x) * (vc - y) - (vb - y) * (uc - x)) * inverse;
+                double w1 = ((uc - x) * (va - y) - (vc - y) * (ua - x)) * inverse;
+                double w2 = 1.0 - w0 - w1;
+                if (w0 < -EDGE || w1 < -EDGE || w2 < -EDGE) {
+                    continue;
+                }
+                double z = 1.0 / (w0 / za + w1 / zb + w2 / zc);
+                int64_t c = y * cells_x + x;
+                if (z < cell_z[c]) {
+                    cell_z[c] = z;
+                    cell_owner[c] = s;
+                }
+            }
+        }
+    }
+}
+
 static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_t last,
                             const FootprintScratch *scratch) {
     const Py_ssize_t height = job->height, width = job->width, S = job->num_superpoints;
@@ -1118,6 +1228,7 @@ static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_
     const double tolerance = job->tolerance, occlusion = job->occlusion;
     const int64_t cell = job->cell, max_masks = job->max_masks;
     const int occluding = occlusion > 0.0;
+    const int drawn = occluding && job->first_triangle != NULL;
     /* frustum side planes through the camera centre (pixel centres -0.5 .. size - 0.5);
      * numba's x ** 2 is x * x */
     double sl = sqrt(fx * fx + (cx + 0.5) * (cx + 0.5));
@@ -1129,7 +1240,12 @@ static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_
     double nt1 = fy / st, nt2 = (cy + 0.5) / st;
     double nb1 = -fy / sb, nb2 = ((double)height - 0.5 - cy) / sb;
     const int64_t cells_x = occluding ? (width + cell - 1) / cell : 0;
-    const int64_t num_cells = occluding ? cells_x * ((height + cell - 1) / cell) : 0;
+    const int64_t cells_y = occluding ? (height + cell - 1) / cell : 0;
+    const int64_t num_cells = occluding ? cells_x * cells_y : 0;
+    /* the pinhole of the cell grid: cell centres at integer coordinates */
+    const double cell_fx = fx / (double)cell, cell_fy = fy / (double)cell;
+    const double cell_cx = (cx - (double)(cell - 1) * 0.5) / (double)cell;
+    const double cell_cy = (cy - (double)(cell - 1) * 0.5) / (double)cell;
     double *cell_z = scratch->cell_z, *point = scratch->point;
     int64_t *cell_owner = scratch->cell_owner, *point_cell = scratch->point_cell;
     int64_t *point_label = scratch->point_label, *listed = scratch->listed;
@@ -1154,6 +1270,10 @@ static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_
             cell_z[c] = INFINITY;
             cell_owner[c] = -1;
         }
+        /* the camera centre in the world: -R^T t */
+        double camera_x = -(m[0] * m[3] + m[4] * m[7] + m[8] * m[11]);
+        double camera_y = -(m[1] * m[3] + m[5] * m[7] + m[9] * m[11]);
+        double camera_z = -(m[2] * m[3] + m[6] * m[7] + m[10] * m[11]);
         int64_t stored = 0, num_listed = 0;
         for (Py_ssize_t s = 0; s < S; s++) {
             /* cull superpoints whose bounding sphere lies outside the view frustum */
@@ -1173,6 +1293,12 @@ static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_
                 listed[num_listed] = s;
                 listed_first[num_listed] = stored;
                 num_listed++;
+            }
+            if (drawn && facing(job->sides[s], job->planes + 4 * s, camera_x, camera_y, camera_z)) {
+                draw_triangles(job->triangles, job->first_triangle[s], job->first_triangle[s + 1],
+                               s, vertices, m, scratch->camera, scratch->stamp, (int64_t)b,
+                               cell_fx, cell_fy, cell_cx, cell_cy, cells_x, cells_y, cell_z,
+                               cell_owner);
             }
             const int64_t vertex_end = first_vertex[s + 1];
             for (int64_t i0 = first_vertex[s]; i0 < vertex_end; i0 += WARP_BLOCK) {
@@ -1230,7 +1356,7 @@ static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_
                         point_cell[stored] = c;
                         point_label[stored] = label;
                         stored++;
-                        if (z < cell_z[c]) {
+                        if (!drawn && z < cell_z[c]) {
                             cell_z[c] = z;
                             cell_owner[c] = s;
                         }
@@ -1294,23 +1420,25 @@ static int output_shape(Py_buffer *const *outputs, Py_ssize_t rows, Py_ssize_t c
 }
 
 static PyObject *footprints(PyObject *self, PyObject *args) {
-    PyObject *o_vertices, *o_first_vertex, *o_centres, *o_radii, *o_planes, *o_depths, *o_table;
-    PyObject *o_labels, *o_lut, *o_raw, *o_w2c, *o_frames, *o_label, *o_count, *o_visible;
-    PyObject *o_whole;
+    PyObject *o_vertices, *o_first_vertex, *o_centres, *o_radii, *o_planes, *o_triangles;
+    PyObject *o_first_triangle, *o_sides, *o_depths, *o_table, *o_labels, *o_lut, *o_raw, *o_w2c;
+    PyObject *o_frames, *o_label, *o_count, *o_visible, *o_whole;
     long long max_masks, cell, least, first, last;
     FootprintJob job;
     Held held = {.count = 0, .function = "footprints"};
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOLOOddLLdddddLLOOOO:footprints", &o_vertices,
-                          &o_first_vertex, &o_centres, &o_radii, &o_planes, &o_depths,
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOLOOddLLdddddLLOOOO:footprints", &o_vertices,
+                          &o_first_vertex, &o_centres, &o_radii, &o_planes, &o_triangles,
+                          &o_first_triangle, &o_sides, &o_depths,
                           &o_table, &o_labels, &o_lut, &o_raw, &max_masks, &o_w2c, &o_frames,
                           &job.tolerance, &job.occlusion, &cell, &least, &job.parallel,
                           &job.fx, &job.fy, &job.cx, &job.cy, &first, &last, &o_label,
                           &o_count, &o_visible, &o_whole)) {
         return NULL;
     }
-    Py_buffer *vertices, *first_vertex, *centres, *radii, *planes, *depths, *table, *labels;
-    Py_buffer *lut, *raw, *w2c, *frames;
+    Py_buffer *vertices, *first_vertex, *centres, *radii, *planes, *triangles, *first_triangle;
+    Py_buffer *sides;
+    Py_buffer *depths, *table, *labels, *lut, *raw, *w2c, *frames;
     Py_buffer *outputs[4];
     const ArraySpec specs[] = {
         {o_vertices, &vertices, "vertices", 'f', 8, 2, 0},
@@ -1318,6 +1446,9 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
         {o_centres, &centres, "centres", 'f', 8, 2, 0},
         {o_radii, &radii, "radii", 'f', 8, 1, 0},
         {o_planes, &planes, "planes", 'f', 8, 2, 0},
+        {o_triangles, &triangles, "triangles", 'i', 8, 2, 0},
+        {o_first_triangle, &first_triangle, "first_triangle", 'i', 8, 1, 0},
+        {o_sides, &sides, "sides", 'i', 1, 1, 0},
         {o_depths, &depths, "depths", 'D', 0, 3, 0},
         {o_table, &table, "depth_table", 'f', 4, 1, 0},
         {o_labels, &labels, "labels", 'I', 0, 3, 0},
@@ -1347,6 +1478,19 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
         ok = fail(&held, "centres / radii must have one row per superpoint (Sx3, S)");
     } else if (planes->shape[1] != 4 || (occluding && planes->shape[0] < num_superpoints)) {
         ok = fail(&held, "planes must be Sx4 (or 0x4 without occlusion)");
+    } else if (triangles->shape[1] != 3 ||
+               (length(first_triangle) != 0 &&
+                (length(first_triangle) != num_superpoints + 1 ||
+                 !indptr_ok((const int64_t *)first_triangle->buf, num_superpoints,
+                            triangles->shape[0]))) ||
+               !indices_below((const int64_t *)triangles->buf, 3 * triangles->shape[0],
+                              vertices->shape[0])) {
+        ok = fail(&held, "triangles must be Fx3 vertex indices and first_triangle empty or "
+                         "the S+1 offsets of its groups");
+    } else if (length(first_triangle) != 0 &&
+               (!occluding || length(sides) != num_superpoints ||
+                planes->shape[0] < num_superpoints)) {
+        ok = fail(&held, "with triangles, sides and planes need one entry per superpoint");
     } else if (!depth_maps(&held, depths, table, &job.depths)) {
         ok = 0;
     } else if (memcmp(labels->shape, depths->shape, 3 * sizeof(Py_ssize_t)) != 0) {
@@ -1383,6 +1527,10 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
     job.centres = (const double *)centres->buf;
     job.radii = (const double *)radii->buf;
     job.planes = (const double *)planes->buf;
+    job.triangles = (const int64_t *)triangles->buf;
+    job.first_triangle =
+        length(first_triangle) ? (const int64_t *)first_triangle->buf : NULL;
+    job.sides = (const int8_t *)sides->buf;
     job.labels = labels->buf;
     job.code = label_code(labels);
     job.lut = (const int32_t *)lut->buf;
@@ -1406,7 +1554,8 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
     }
     FootprintScratch scratch;
     int allocated = alloc_scratch(&scratch, num_cells, occluding ? job.num_vertices : 0,
-                                  occluding ? num_superpoints : 0, max_masks + 1);
+                                  occluding ? num_superpoints : 0, max_masks + 1,
+                                  occluding && job.first_triangle ? job.num_vertices : 0);
     int status = OK;
     if (allocated) {
         Py_BEGIN_ALLOW_THREADS
@@ -1423,27 +1572,6 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
 
 /* ------------------------------------------------------------------------------------------
  * The triangle z-buffer (raster.py). */
-
-/* int(x) of a float as numba compiles it on x86-64 (cvttsd2si): truncation, and the
- * "integer indefinite" INT64_MIN for NaN and values out of range. */
-static inline int64_t to_int(double x) {
-    if (x >= -9223372036854775808.0 && x < 9223372036854775808.0) {
-        return (int64_t)x;
-    }
-    return INT64_MIN;
-}
-
-/* numba's min(a, b, c) / max(a, b, c): the running value is replaced only when the next
- * one compares strictly less / greater (so a NaN first stays, a NaN later is passed over). */
-static inline double min3(double a, double b, double c) {
-    double m = b < a ? b : a;
-    return c < m ? c : m;
-}
-
-static inline double max3(double a, double b, double c) {
-    double m = b > a ? b : a;
-    return c > m ? c : m;
-}
 
 typedef struct {
     const double *points;

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cdis_toolkit.core import PRESETS, CdisParams
+from cdis_toolkit.core import PRESETS, CdisParams, association
 from cdis_toolkit.core.association import Associations, associate_superpoints
 from cdis_toolkit.core.labels import index_labels
 from cdis_toolkit.errors import InputError
@@ -58,7 +58,7 @@ def _associate(scene: dict[str, np.ndarray], params: CdisParams) -> Associations
     frame_labels = index_labels(scene["labels"], params)
     return associate_superpoints(scene["vertices"], superpoints, int(superpoints.max()) + 1,
                                  scene["depth"], scene["labels"], frame_labels, scene["pose"],
-                                 K, params)
+                                 K, params, faces=scene.get("faces"))
 
 
 def _mask_of(assoc: Associations, superpoint: int, scene: dict[str, np.ndarray],
@@ -166,8 +166,80 @@ def test_the_released_preset_has_no_occlusion_and_the_parameter_is_checked() -> 
     assert PRESETS["paper"].occlusion_tolerance > 0.0
     assert PRESETS["paper"].occlusion_cell_for(320) == 8
     assert PRESETS["paper"].occlusion_cell_for(640) == 16
+    assert PRESETS["paper"].occlusion_cell_for(320, drawn=True) == 2
+    assert PRESETS["paper"].occlusion_cell_for(640, drawn=True) == 4
     assert PRESETS["paper"].with_overrides(occlusion_cell="5").occlusion_cell_for(640) == 5
     with pytest.raises(InputError, match="occlusion_tolerance"):
         PRESETS["paper"].with_overrides(occlusion_tolerance="-0.01")
     with pytest.raises(InputError, match="occlusion_cell"):
         PRESETS["paper"].with_overrides(occlusion_cell="-1")
+
+
+def _grid_mesh(x0: float, x1: float, y0: float, y1: float, z: float, step: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """A plane grid at depth ``z`` (as :func:`_grid`) and its two triangles per square."""
+    points = _grid(x0, x1, y0, y1, z, step)
+    columns = len(np.arange(x0, x1 + 1e-9, step))
+    rows = len(points) // columns
+    corner = (np.arange(rows - 1)[:, None] * columns + np.arange(columns - 1)[None]).ravel()
+    faces = np.concatenate([np.stack([corner, corner + 1, corner + columns], axis=1),
+                            np.stack([corner + 1, corner + columns + 1, corner + columns],
+                                     axis=1)])
+    return points, faces
+
+
+def _sparse_picture_scene() -> dict[str, np.ndarray]:
+    """The scene of :func:`_scene` with a picture of few vertices (0.2 m apart, 10 pixels
+    at this distance, over two 4-pixel cells) and both surfaces meshed."""
+    scene = _scene()
+    picture, picture_faces = _grid_mesh(-0.3, 0.3, -0.3, 0.3, PICTURE_Z, 0.2)
+    wall, wall_faces = _grid_mesh(-0.8, 0.8, -0.5, 0.5, WALL_Z, 0.04)
+    patch = (wall[:, 0] >= -0.2) & (wall[:, 0] <= 0.5) & (np.abs(wall[:, 1]) <= 0.3)
+    return {**scene, "vertices": np.concatenate([picture, wall]),
+            "superpoints": np.concatenate([np.zeros(len(picture), np.int64),
+                                           np.where(patch, 1, 2).astype(np.int64)]),
+            "faces": np.concatenate([picture_faces, wall_faces + len(picture)])}
+
+
+def test_a_picture_drawn_as_triangles_hides_the_wall_between_its_vertices() -> None:
+    """Where a picture's vertices lie farther apart than the occlusion cells, most cells in
+    front of the wall hold no vertex of it, and the wall patch behind it wins the picture's
+    mask; its triangles, drawn into the cells, hide the wall everywhere behind it."""
+    scene = _sparse_picture_scene()
+    by_vertices = _associate(scene, dataclasses.replace(PARAMS, occlusion_faces=False))
+    drawn = _associate(scene, PARAMS)
+    assert _mask_of(by_vertices, 1, scene, PARAMS) == 1
+    assert _mask_of(drawn, 1, scene, PARAMS) == 2
+    # what is left is its part beside the picture, but for a cell's width along its edge
+    hit = np.flatnonzero(drawn.superpoint == 1)[0]
+    assert drawn.share[hit] > 0.8
+    for assoc in (by_vertices, drawn):  # the rest of the wall is unchanged
+        assert _mask_of(assoc, 2, scene, PARAMS) == 2
+    # without faces, the vertices stand for the picture as before
+    assert np.array_equal(_associate({**scene, "faces": None}, PARAMS).slot, by_vertices.slot)
+
+
+def test_a_wall_hides_nothing_of_the_picture_on_it_seen_from_the_room() -> None:
+    """The occluder sides: the picture may hide the wall from the room's side; the wall
+    may hide the picture only from behind; coplanar patches of one wall hide nothing of
+    each other; a rough surface may hide anything."""
+    picture = _grid(-0.3, 0.3, -0.3, 0.3, PICTURE_Z, 0.05)
+    wall = _grid(-0.6, 0.6, -0.6, 0.6, WALL_Z, 0.05)
+    beside = _grid(0.65, 1.2, -0.6, 0.6, WALL_Z, 0.05)  # the same wall, another patch
+    far = _grid(3.0, 3.4, -0.2, 0.2, WALL_Z, 0.05)  # coplanar, far from the others
+    rough = _grid(-1.4, -1.0, -0.2, 0.2, WALL_Z - 0.02, 0.05)
+    rough[:, 2] += np.random.default_rng(0).normal(0.0, 0.03, len(rough))
+    vertices = np.concatenate([picture, wall, beside, far, rough])
+    superpoints = np.repeat(np.arange(5), [len(picture), len(wall), len(beside), len(far),
+                                           len(rough)])
+    grouped, first, centres, radii = association._superpoint_spheres(vertices, superpoints, 5)
+    planes = association._superpoint_planes(grouped, first, centres, association._FLATNESS)
+    sides = association._occluder_sides(centres, radii, planes, 0.005, 0.07)
+    assert sides[3] == 0 and sides[4] == 2 and sides[0] != 0 and sides[1] != 0
+    room, outside = np.array([0.0, 0.0, 0.0]), np.array([0.0, 0.0, 4.0])
+
+    def hides(s: int, at: np.ndarray) -> bool:
+        return bool(association._facing(sides[s], planes[s], *at))
+
+    assert hides(0, room) and not hides(0, outside)
+    assert hides(1, outside) and not hides(1, room)

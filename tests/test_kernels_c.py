@@ -322,6 +322,30 @@ def _footprint_args(rng: np.random.Generator, frames: int, height: int, width: i
             "cy": height / 2 - 0.5}
 
 
+def _random_triangles(rng: np.random.Generator, first: np.ndarray, count: int) -> dict:
+    """Occluding triangles for _footprint_args: per superpoint up to 12 triangles on random
+    vertices (most its own, some of any superpoint: faces across a border; some
+    degenerate), every ``sides`` value (0: never drawn, 2: always, +-1: by the camera's
+    side of the superpoint's plane)."""
+    num = len(first) - 1
+    per = rng.integers(0, 13, num) if num else np.zeros(0, dtype=np.int64)
+    corners = []
+    for s in range(num):
+        for _ in range(per[s]):
+            if first[s + 1] > first[s] and rng.random() < 0.8:
+                corners.append(rng.integers(first[s], first[s + 1], 3))
+            else:
+                corners.append(rng.integers(0, max(count, 1), 3))
+            if rng.random() < 0.05:
+                corners[-1][2] = corners[-1][1]  # zero area
+    triangles = (np.array(corners, dtype=np.int64).reshape(-1, 3) if count
+                 else np.zeros((0, 3), dtype=np.int64))
+    first_triangle = np.zeros(num + 1, dtype=np.int64)
+    np.cumsum(per, out=first_triangle[1:])
+    sides = rng.choice(np.array([0, 2, 1, -1], dtype=np.int8), num)
+    return {"triangles": triangles, "first_triangle": first_triangle, "sides": sides}
+
+
 def _run_footprints(kernel, args: dict, frames: np.ndarray, tolerance: float,
                     occlusion: float, cell: int, least: int, ranges,
                     table: np.ndarray | None = None) -> list[np.ndarray]:
@@ -330,9 +354,13 @@ def _run_footprints(kernel, args: dict, frames: np.ndarray, tolerance: float,
     out = [np.full(shape, -7, dtype=np.int32) for _ in range(3)]
     out.append(np.full(shape, -7, dtype=np.int8))
     planes = args["planes"] if occlusion > 0 else np.zeros((0, 4))
+    drawn = occlusion > 0 and "triangles" in args
+    triangles = args["triangles"] if drawn else np.zeros((0, 3), dtype=np.int64)
+    first_triangle = args["first_triangle"] if drawn else np.zeros(0, dtype=np.int64)
+    sides = args["sides"] if drawn else np.zeros(0, dtype=np.int8)
     for first, last in ranges:
         kernel(args["grouped"], args["first"], args["centres"], args["radii"], planes,
-               args["depths"], NO_TABLE if table is None else table, args["labels"], args["lut"],
+               triangles, first_triangle, sides, args["depths"], NO_TABLE if table is None else table, args["labels"], args["lut"],
                args["raw_offsets"], args["max_masks"], args["world_to_camera"], frames,
                tolerance, occlusion, cell, least, association._PARALLEL, args["fx"], args["fy"],
                args["cx"], args["cy"], first, last, *out)
@@ -351,11 +379,14 @@ def _run_footprints(kernel, args: dict, frames: np.ndarray, tolerance: float,
     (0, 12, 16, 10, 2, 0.005, 0.05, 3, np.int32),
 ])
 @pytest.mark.parametrize("nan_planes", [False, True])
+@pytest.mark.parametrize("drawn", [False, True])
 def test_footprints_equal_numba(frames: int, height: int, width: int, superpoints: int,
                                 cell: int, occlusion: float, tolerance: float, least: int,
-                                dtype: type, nan_planes: bool) -> None:
+                                dtype: type, nan_planes: bool, drawn: bool) -> None:
     rng = np.random.default_rng(frames * 1000 + width + superpoints + nan_planes)
     args = _footprint_args(rng, frames, height, width, superpoints, nan_planes, dtype)
+    if drawn:
+        args.update(_random_triangles(rng, args["first"], len(args["grouped"])))
     batch = np.array([t for t in (2, 0, 1, 3, 4) if t < frames], dtype=np.int64)
     ranges = ((0, len(batch) // 2), (len(batch) // 2, len(batch)))  # as for_chunks makes them
     results = [_run_footprints(kernel, args, batch, tolerance, occlusion, cell, least, ranges)
@@ -376,7 +407,13 @@ def test_footprints_equal_numba(frames: int, height: int, width: int, superpoint
         assert (visible > 0).any() and (results[1][0] > 0).any()
         assert (visible == -7).any()  # culled superpoints are left alone
         # hidden (nearly) whole somewhere with the occlusion; never written without it
-        assert (whole == 1).any() if occlusion > 0 else (whole == -7).all()
+        if not drawn:
+            assert (whole == 1).any() if occlusion > 0 else (whole == -7).all()
+        elif occlusion > 0 and cell < 10:
+            # the drawn triangles hide vertices: fewer are visible than with none drawn
+            none = _run_footprints(kernels.footprints, dict(args, sides=0 * args["sides"]),
+                                   batch, tolerance, occlusion, cell, least, ranges)
+            assert (visible != none[2]).any()
 
 
 def test_footprints_occlusion_hides_and_ties_go_to_the_lower_mask() -> None:
@@ -402,7 +439,9 @@ def test_footprints_occlusion_hides_and_ties_go_to_the_lower_mask() -> None:
         for kernel in (association._footprints, kernels.footprints):
             out = [np.zeros((1, 2), dtype=np.int32) for _ in range(3)]
             out.append(np.zeros((1, 2), dtype=np.int8))
-            kernel(grouped, first, centres, radii, planes, depths, NO_TABLE, labels, lut,
+            kernel(grouped, first, centres, radii, planes, np.zeros((0, 3), dtype=np.int64),
+                   np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int8), depths, NO_TABLE,
+                   labels, lut,
                    raw_offsets,
                    2, np.eye(4)[None], frames, 10.0, occlusion, 4, 1, association._PARALLEL,
                    40.0, 40.0, 4.0, 4.0, 0, 1, *out)
@@ -444,6 +483,16 @@ def test_footprints_bad_arguments_raise() -> None:
     with pytest.raises(ValueError, match="planes"):
         run(kernels.footprints, dict(args, planes=np.zeros((0, 4))), frames, 0.05, 0.005, 2,
             3, ((0, 2),))
+    drawn = dict(args, **_random_triangles(rng, args["first"], len(args["grouped"])))
+    bad = dict(drawn, triangles=drawn["triangles"] + len(args["grouped"]))
+    with pytest.raises(ValueError, match="triangles must be Fx3 vertex indices"):
+        run(kernels.footprints, bad, frames, 0.05, 0.005, 2, 3, ((0, 2),))
+    bad = dict(drawn, first_triangle=drawn["first_triangle"][:-1])
+    with pytest.raises(ValueError, match="first_triangle"):
+        run(kernels.footprints, bad, frames, 0.05, 0.005, 2, 3, ((0, 2),))
+    bad = dict(drawn, sides=drawn["sides"][:-1])
+    with pytest.raises(ValueError, match="sides and planes"):
+        run(kernels.footprints, bad, frames, 0.05, 0.005, 2, 3, ((0, 2),))
     with pytest.raises(ValueError, match="C-contiguous"):
         run(kernels.footprints, dict(args, labels=np.asfortranarray(args["labels"])), frames,
             0.05, 0.0, 2, 3, ((0, 2),))

@@ -38,9 +38,11 @@ own rows, so the result does not depend on the thread count. Its C twin
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from cdis_toolkit.core.chunks import for_chunks
 from cdis_toolkit.core.completion import touching_superpoints
@@ -63,6 +65,10 @@ another: a surface layered in front of another, not the side face beside a conve
 _COPLANAR = 0.01
 """A superpoint continues another's surface when its centre lies within this (m) of the
 other's plane and the two are near-parallel."""
+_NEAR = 0.01
+"""Metres: occluding triangles with a corner nearer to the camera plane are not drawn."""
+_EDGE = 1e-9
+"""A cell centre is inside a triangle when each barycentric weight is at least -this."""
 _FLATNESS = 0.01
 """A superpoint whose vertices lie within this RMS distance (m) of their plane hides other
 superpoints only behind that plane (see :func:`_hidden`)."""
@@ -96,7 +102,8 @@ class Associations:
 
 @njit(cache=True, nogil=True)
 def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndarray,
-                radii: np.ndarray, planes: np.ndarray, depths: np.ndarray,
+                radii: np.ndarray, planes: np.ndarray, triangles: np.ndarray,
+                first_triangle: np.ndarray, sides: np.ndarray, depths: np.ndarray,
                 depth_table: np.ndarray, labels: np.ndarray, lut: np.ndarray,
                 raw_offsets: np.ndarray, max_masks: int, world_to_camera: np.ndarray,
                 frames: np.ndarray, tolerance: float, occlusion: float, cell: int, least: int,
@@ -107,7 +114,12 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
 
     ``visible`` (int32): the footprint's size, the vertices that pass the depth test and
     (with ``occlusion`` > 0) that no other superpoint hides (:func:`_hidden`), or all of
-    them where fewer than ``least`` would be left; ``whole`` (int8) is 1 there.
+    them where fewer than ``least`` would be left; ``whole`` (int8) is 1 there. The nearest
+    superpoint of a cell is the one whose ``triangles`` (F x 3 indices into ``vertices``,
+    grouped by superpoint: ``first_triangle`` S+1 offsets) the cell's centre sees first
+    (:func:`_draw_triangles`; a superpoint's only in frames whose camera lies where its
+    ``sides``, see :func:`_occluder_sides`, say it may hide something), or, with an empty
+    ``first_triangle``, the one with the nearest depth-tested vertex in the cell.
     """
     height, width = depths.shape[1], depths.shape[2]
     num_superpoints = len(first_vertex) - 1
@@ -117,8 +129,13 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
     nt = np.array([0.0, fy, cy + 0.5]) / np.sqrt(fy * fy + (cy + 0.5) ** 2)
     nb = np.array([0.0, -fy, height - 0.5 - cy]) / np.sqrt(fy * fy + (height - 0.5 - cy) ** 2)
     occluding = occlusion > 0.0
+    drawn = occluding and len(first_triangle) > 0
     cells_x = (width + cell - 1) // cell
-    num_cells = cells_x * ((height + cell - 1) // cell) if occluding else 0
+    cells_y = (height + cell - 1) // cell
+    num_cells = cells_x * cells_y if occluding else 0
+    # pinhole of the cell grid: cell centres at integer coordinates
+    cell_fx, cell_fy = fx / cell, fy / cell
+    cell_cx, cell_cy = (cx - (cell - 1) * 0.5) / cell, (cy - (cell - 1) * 0.5) / cell
     cell_z = np.empty(num_cells)
     cell_owner = np.empty(num_cells, dtype=np.int64)
     kept = len(vertices) if occluding else 0
@@ -126,6 +143,8 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
     point_cell = np.empty(kept, dtype=np.int64)
     point_label = np.empty(kept, dtype=np.int64)
     hidden = np.empty(kept, dtype=np.bool_)
+    camera = np.empty((len(vertices) if drawn else 0, 3))
+    stamp = np.full(len(vertices) if drawn else 0, -1, dtype=np.int64)
     listed = np.empty(num_superpoints if occluding else 0, dtype=np.int64)
     listed_first = np.empty(num_superpoints + 1 if occluding else 0, dtype=np.int64)
     counts = np.zeros(max_masks + 1, dtype=np.int32)
@@ -137,6 +156,10 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
         raw_n = raw_offsets[t + 1] - raw0
         cell_z[:] = np.inf
         cell_owner[:] = -1
+        # the camera centre in the world: -R^T t
+        camera_x = -(m[0, 0] * m[0, 3] + m[1, 0] * m[1, 3] + m[2, 0] * m[2, 3])
+        camera_y = -(m[0, 1] * m[0, 3] + m[1, 1] * m[1, 3] + m[2, 1] * m[2, 3])
+        camera_z = -(m[0, 2] * m[0, 3] + m[1, 2] * m[1, 3] + m[2, 2] * m[2, 3])
         stored = 0
         num_listed = 0
         for s in range(num_superpoints):
@@ -155,6 +178,10 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
                 listed[num_listed] = s
                 listed_first[num_listed] = stored
                 num_listed += 1
+            if drawn and _facing(sides[s], planes[s], camera_x, camera_y, camera_z):
+                _draw_triangles(triangles, first_triangle[s], first_triangle[s + 1], s,
+                                vertices, m, camera, stamp, b, cell_fx, cell_fy, cell_cx,
+                                cell_cy, cells_x, cells_y, cell_z, cell_owner)
             for i in range(first_vertex[s], first_vertex[s + 1]):
                 vx, vy, vz = vertices[i, 0], vertices[i, 1], vertices[i, 2]
                 z = m[2, 0] * vx + m[2, 1] * vy + m[2, 2] * vz + m[2, 3]
@@ -182,7 +209,7 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
                     point_cell[stored] = c
                     point_label[stored] = label
                     stored += 1
-                    if z < cell_z[c]:
+                    if not drawn and z < cell_z[c]:
                         cell_z[c] = z
                         cell_owner[c] = s
                     continue
@@ -217,6 +244,70 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
                 used = _tally(counts, touched, used, point_label[k])
             visible[b, s] = seen
             _best(counts, touched, used, b, s, best_label, best_count)
+
+
+@njit(cache=True, nogil=True)
+def _facing(side: int, plane: np.ndarray, x: float, y: float, z: float) -> bool:  # pragma: no cover
+    """Whether a superpoint of ``sides`` value ``side`` may hide something from a camera at
+    world ``x, y, z``: always for 2, never for 0, else unless the camera lies strictly on
+    the side of ``plane`` (n . X = offset) where its neighbours are."""
+    if side == 0 or side == 2:
+        return side == 2
+    above = plane[0] * x + plane[1] * y + plane[2] * z - plane[3]
+    return not (above * side > 0.0)
+
+
+@njit(cache=True, nogil=True)
+def _draw_triangles(corners: np.ndarray, low: int, high: int, s: int, vertices: np.ndarray,
+                    m: np.ndarray, camera: np.ndarray, stamp: np.ndarray, row: int, fx: float,
+                    fy: float, cx: float, cy: float, cells_x: int, cells_y: int,
+                    cell_z: np.ndarray, cell_owner: np.ndarray) -> None:  # pragma: no cover
+    """Z-buffer triangles ``low..high-1`` of superpoint ``s`` (``corners``: indices into
+    ``vertices``) into the cells: each cell centre a triangle covers takes its depth there
+    (``cell_z``, metres) and ``s`` (``cell_owner``) where that is nearer than what the cell
+    holds. ``m`` world-to-camera; ``fx .. cy`` the pinhole of the cell grid; ``camera`` holds
+    the cell coordinates and depth (u, v, z) of the vertices whose ``stamp`` is ``row`` (the
+    others are projected here). Triangles with a corner nearer than ``_NEAR`` are skipped."""
+    for f in range(low, high):
+        a, b, c = corners[f, 0], corners[f, 1], corners[f, 2]
+        for i in (a, b, c):
+            if stamp[i] != row:
+                vx, vy, vz = vertices[i, 0], vertices[i, 1], vertices[i, 2]
+                z = m[2, 0] * vx + m[2, 1] * vy + m[2, 2] * vz + m[2, 3]
+                camera[i, 2] = z
+                if z >= _NEAR:
+                    x = m[0, 0] * vx + m[0, 1] * vy + m[0, 2] * vz + m[0, 3]
+                    y = m[1, 0] * vx + m[1, 1] * vy + m[1, 2] * vz + m[1, 3]
+                    camera[i, 0] = x * fx / z + cx
+                    camera[i, 1] = y * fy / z + cy
+                stamp[i] = row
+        za, zb, zc = camera[a, 2], camera[b, 2], camera[c, 2]
+        if not (za >= _NEAR and zb >= _NEAR and zc >= _NEAR):
+            continue
+        ua, va, ub, vb = camera[a, 0], camera[a, 1], camera[b, 0], camera[b, 1]
+        uc, vc = camera[c, 0], camera[c, 1]
+        u0 = max(0, int(np.ceil(min(ua, ub, uc))))
+        u1 = min(cells_x - 1, int(np.floor(max(ua, ub, uc))))
+        v0 = max(0, int(np.ceil(min(va, vb, vc))))
+        v1 = min(cells_y - 1, int(np.floor(max(va, vb, vc))))
+        if u0 > u1 or v0 > v1:
+            continue
+        area = (ub - ua) * (vc - va) - (vb - va) * (uc - ua)
+        if area == 0.0:
+            continue
+        inverse = 1.0 / area
+        for y in range(v0, v1 + 1):
+            for x in range(u0, u1 + 1):
+                w0 = ((ub - x) * (vc - y) - (vb - y) * (uc - x)) * inverse
+                w1 = ((uc - x) * (va - y) - (vc - y) * (ua - x)) * inverse
+                w2 = 1.0 - w0 - w1
+                if w0 < -_EDGE or w1 < -_EDGE or w2 < -_EDGE:
+                    continue
+                z = 1.0 / (w0 / za + w1 / zb + w2 / zc)
+                k = y * cells_x + x
+                if z < cell_z[k]:
+                    cell_z[k] = z
+                    cell_owner[k] = s
 
 
 @njit(cache=True, nogil=True)
@@ -283,12 +374,15 @@ def _superpoint_spheres(vertices: np.ndarray, superpoints: np.ndarray, num_super
     sizes = np.bincount(superpoints, minlength=num_superpoints)
     first = np.zeros(num_superpoints + 1, dtype=np.int64)
     np.cumsum(sizes, out=first[1:])
-    sums = np.zeros((num_superpoints, 3))
-    np.add.at(sums, superpoints[order], grouped)
+    owner = superpoints[order]
+    sums = np.stack([np.bincount(owner, weights=grouped[:, k], minlength=num_superpoints)
+                     for k in range(3)], axis=1)
     centres = sums / np.maximum(sizes, 1)[:, None]
     distance = np.linalg.norm(grouped - np.repeat(centres, sizes, axis=0), axis=1)
     radii = np.zeros(num_superpoints)
-    np.maximum.at(radii, superpoints[order], distance)
+    filled = sizes > 0
+    if filled.any():
+        radii[filled] = np.maximum.reduceat(distance, first[:-1][filled])
     return grouped, first, np.ascontiguousarray(centres), radii * (1 + 1e-9) + 1e-6
 
 
@@ -315,15 +409,71 @@ def _superpoint_planes(grouped: np.ndarray, first: np.ndarray, centres: np.ndarr
     return np.ascontiguousarray(planes)
 
 
+def _occluder_sides(centres: np.ndarray, radii: np.ndarray, planes: np.ndarray,
+                    occlusion: float, reach: float) -> np.ndarray:
+    """int8 per superpoint: which may hide part of another one that the depth test lets
+    through (less than ``reach`` metres behind it), and from where.
+
+    0: none (a wall patch among coplanar patches hides nothing of them); 2: from anywhere
+    (a rough superpoint, NaN plane, or a planar one with such neighbours on both sides);
+    +1 / -1: a planar superpoint whose neighbours all lie on the positive / negative side
+    of its plane (n . X > offset), which hides them only from cameras on the other side (a
+    wall hides nothing of the picture on it from inside the room). Neighbours: the bounding
+    spheres come within ``reach``, and the other is rough, or near-parallel with its centre
+    between ``occlusion`` and ``reach`` from the plane (a picture on a wall, a table top over
+    its underside)."""
+    rough = np.isnan(planes[:, 3])
+    sides = np.where(rough, 2, 0).astype(np.int8)
+    if len(centres) < 2:
+        return sides
+    # a pair of spheres within reach is found from the larger one's ball of 2 r + reach
+    found = cKDTree(centres).query_ball_point(centres, 2.0 * radii + reach)
+    a = np.repeat(np.arange(len(centres)), [len(f) for f in found])
+    b = np.fromiter(itertools.chain.from_iterable(found), dtype=np.int64, count=len(a))
+    near = (a != b) & (np.linalg.norm(centres[a] - centres[b], axis=1)
+                       <= radii[a] + radii[b] + reach) & ~rough[a]
+    a, b = a[near], b[near]
+    parallel = np.abs(np.einsum("ij,ij->i", planes[a, :3], planes[b, :3])) >= _PARALLEL
+    signed = np.einsum("ij,ij->i", planes[a, :3], centres[b]) - planes[a, 3]
+    offset = np.abs(signed)
+    pair = np.where(rough[b], True, parallel & (offset <= reach)) & (offset > occlusion)
+    a, side = a[pair], np.where(signed[pair] > 0, 1, 2)
+    # bit 1: a neighbour on the positive side, bit 2: one on the negative side
+    bits = np.zeros(len(centres), dtype=np.int64)
+    np.bitwise_or.at(bits, a, side)
+    sides[~rough & (bits == 1)] = 1
+    sides[~rough & (bits == 2)] = -1
+    sides[~rough & (bits == 3)] = 2
+    return sides
+
+
+def _occluder_triangles(faces: np.ndarray, superpoints: np.ndarray, layered: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """The faces of the ``layered`` superpoints (bool per superpoint) (F x 3 int64 indices of the vertices as
+    grouped by superpoint, see :func:`_superpoint_spheres`), grouped by the superpoint of a
+    face's first vertex, and the S+1 offsets of the groups."""
+    position = np.empty(len(superpoints), dtype=np.int64)
+    position[np.argsort(superpoints, kind="stable")] = np.arange(len(superpoints))
+    owner = superpoints[faces[:, 0]]
+    chosen = np.flatnonzero(layered[owner])
+    chosen = chosen[np.argsort(owner[chosen], kind="stable")]
+    first = np.zeros(len(layered) + 1, dtype=np.int64)
+    np.cumsum(np.bincount(owner[chosen], minlength=len(layered)), out=first[1:])
+    return np.ascontiguousarray(position[faces[chosen]]), first
+
+
 def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_superpoints: int,
                           depths: np.ndarray, labels: np.ndarray, frame_labels: FrameLabels,
                           poses: np.ndarray, intrinsics: Intrinsics, params: CdisParams,
-                          depth_scale: float = 0.0) -> Associations:
+                          depth_scale: float = 0.0,
+                          faces: np.ndarray | None = None) -> Associations:
     """A_t(s) for every frame and superpoint (see the module docstring).
 
     ``vertices`` float Nx3 world metres, ``superpoints`` int N (0..S-1), ``depths`` float32
     TxHxW metres (or uint16 raw units with ``depth_scale`` > 0,
-    :mod:`cdis_toolkit.core.depth`), ``labels`` integer TxHxW, ``poses`` Tx4x4 camera-to-world.
+    :mod:`cdis_toolkit.core.depth`), ``labels`` integer TxHxW, ``poses`` Tx4x4 camera-to-world;
+    ``faces`` int Fx3 (or None): with ``occlusion_faces``, the occluding superpoints are
+    drawn as triangles into the occlusion cells.
     """
     frames_total = frame_labels.num_frames
     world_to_camera = np.ascontiguousarray(np.linalg.inv(poses))
@@ -331,9 +481,17 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
     batch = max(1, _BATCH_CELLS // max(1, num_superpoints))
     grouped, first, centres, radii = _superpoint_spheres(vertices, superpoints, num_superpoints)
     occlusion = float(params.occlusion_tolerance)
-    cell = params.occlusion_cell_for(intrinsics.width)
     planes = (_superpoint_planes(grouped, first, centres, _FLATNESS) if occlusion > 0
               else np.zeros((0, 4)))
+    drawn = occlusion > 0 and params.occlusion_faces and faces is not None and len(faces) > 0
+    triangles, first_triangle = np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=np.int64)
+    sides = np.zeros(0, dtype=np.int8)
+    if drawn:
+        reach = float(params.visibility_tolerance) + 2 * _FLATNESS
+        sides = _occluder_sides(centres, radii, planes, occlusion, reach)
+        triangles, first_triangle = _occluder_triangles(np.asarray(faces), superpoints,
+                                                        sides != 0)
+    cell = params.occlusion_cell_for(intrinsics.width, drawn)
     least = max(1, params.min_visible_vertices)
     native = (_compiled is not None and grouped.dtype == np.float64
               and world_to_camera.dtype == np.float64 and frames_in_c_layout(depths, labels))
@@ -351,7 +509,8 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
         def batch_rows(a: int, b: int, frames: np.ndarray = frames, label: np.ndarray = label,
                        count: np.ndarray = count, visible: np.ndarray = visible,
                        whole: np.ndarray = whole) -> None:
-            kernel(grouped, first, centres, radii, planes, depths, table, labels,
+            kernel(grouped, first, centres, radii, planes, triangles, first_triangle, sides, depths,
+                   table, labels,
                    frame_labels.lut, frame_labels.raw_offsets, max_masks, world_to_camera,
                    frames, float(params.visibility_tolerance), occlusion, cell,
                    least, _PARALLEL,

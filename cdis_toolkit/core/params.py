@@ -27,6 +27,8 @@ AUTO_STRIDE_WIDTH = 160
 """The automatic pixel stride samples a grid about this many pixels wide."""
 OCCLUSION_CELLS = 40
 """The automatic occlusion cell divides the image width into about this many cells."""
+OCCLUSION_DRAWN_CELLS = 160
+"""... or into this many where the occluders are drawn as triangles (``occlusion_faces``)."""
 
 _TRUE = {"1", "true", "yes", "on"}
 _FALSE = {"0", "false", "no", "off"}
@@ -70,7 +72,13 @@ class CdisParams:
     occlusion_cell: int = 0
     """Mesh occlusion: side of the image cells (pixels of the depth resolution) in which the
     nearest superpoint hides the vertices behind it; 0 = automatic:
-    ``max(1, round(width / OCCLUSION_CELLS))``, 8 at 320x240, 16 at 640x480."""
+    ``max(1, round(width / OCCLUSION_CELLS))``, 8 at 320x240, 16 at 640x480, or with
+    ``occlusion_faces`` ``round(width / OCCLUSION_DRAWN_CELLS)``, 2 and 4."""
+    occlusion_faces: bool = True
+    """Mesh occlusion: where the mesh's faces are given, the superpoints that may hide
+    another are drawn as triangles into the cells (a z-buffer at the cell centres), so that
+    a picture hides the wall behind it however far apart its vertices lie; otherwise the
+    nearest vertex of a cell stands for its surface (see core/association.py)."""
     min_visible_vertices: int = 5
     """A superpoint is associated in a frame only with at least this many visible vertices."""
     association_share: float = 0.5
@@ -146,11 +154,12 @@ class CdisParams:
             return self.pixel_stride
         return max(1, int(round(width / AUTO_STRIDE_WIDTH)))
 
-    def occlusion_cell_for(self, width: int) -> int:
-        """The occlusion cell (pixels) for images ``width`` pixels wide (resolves 0)."""
+    def occlusion_cell_for(self, width: int, drawn: bool = False) -> int:
+        """The occlusion cell (pixels) for images ``width`` pixels wide (resolves 0), with
+        the occluders ``drawn`` as triangles or by their vertices."""
         if self.occlusion_cell > 0:
             return self.occlusion_cell
-        return max(1, int(round(width / OCCLUSION_CELLS)))
+        return max(1, int(round(width / (OCCLUSION_DRAWN_CELLS if drawn else OCCLUSION_CELLS))))
 
     def with_overrides(self, **overrides: Any) -> CdisParams:
         """A copy with some fields replaced; string values (from the command line) are converted.

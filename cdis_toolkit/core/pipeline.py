@@ -340,7 +340,7 @@ def segment_scene(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
     clock = lap("tracking", clock)
 
     assoc = associate_superpoints(vertex, segment, num_superpoints, depth, labels, frame_labels,
-                                  pose, intrinsics, params, scale)
+                                  pose, intrinsics, params, scale, face)
     evidence = _evidence(tracks, assoc, frame_labels, num_superpoints, params, counts)
     counts.update(_coverage(depth, assoc, frame_labels))
     clock = lap("association", clock)
