@@ -42,6 +42,7 @@ CONFIGURATIONS: dict[str, tuple[str, list[str]]] = {
                      ["--param", "completion=false", "--param", "split_vote_share=0"]),
     "no-occlusion": ("paper, mesh occlusion off", ["--param", "occlusion_tolerance=0"]),
     "no-faces": ("paper, completion by distance", ["--param", "completion_faces=false"]),
+    "no-drawn": ("paper, occluders by their vertices", ["--param", "occlusion_faces=false"]),
     "no-consistent": ("paper, merged stage-3 sets unfiltered",
                       ["--param", "consistent_consolidation=false"]),
 }
