@@ -1009,7 +1009,7 @@ static inline double max3(double a, double b, double c) {
 
 
 typedef struct {
-    const double *vertices, *centres, *radii, *planes, *world_to_camera;
+    const double *vertices, *centres, *radii, *planes, *corners, *world_to_camera;
     const int64_t *first_vertex, *triangles, *first_triangle, *raw_offsets, *frames;
     const int8_t *sides;
     DepthMaps depths;
@@ -1154,20 +1154,20 @@ static inline int facing(int8_t side, const double *plane, double x, double y, d
     return !(above * side > 0.0);
 }
 
-/* association._draw_triangles: z-buffer triangles low..high-1 of superpoint s (corners:
- * indices into vertices) into the cells; fx..cy the pinhole of the cell grid; camera holds
- * the cell coordinates and depth of the vertices whose stamp is row. */
-static void draw_triangles(const int64_t *corners, int64_t low, int64_t high, int64_t s,
-                           const double *vertices, const double *m, double *camera,
+/* association._draw_triangles: z-buffer triangles low..high-1 of superpoint s (indices
+ * into corners) into the cells; fx..cy the pinhole of the cell grid; camera holds the cell
+ * coordinates and depth of the corners whose stamp is row. */
+static void draw_triangles(const int64_t *triangles, int64_t low, int64_t high, int64_t s,
+                           const double *corners, const double *m, double *camera,
                            int64_t *stamp, int64_t row, double fx, double fy, double cx,
                            double cy, int64_t cells_x, int64_t cells_y, double *cell_z,
                            int64_t *cell_owner) {
     for (int64_t f = low; f < high; f++) {
-        const int64_t *t = corners + 3 * f;
+        const int64_t *t = triangles + 3 * f;
         for (int k = 0; k < 3; k++) {
             int64_t i = t[k];
             if (stamp[i] != row) {
-                const double *w = vertices + 3 * i;
+                const double *w = corners + 3 * i;
                 double vx = w[0], vy = w[1], vz = w[2];
                 double z = m[8] * vx + m[9] * vy + m[10] * vz + m[11];
                 camera[3 * i + 2] = z;
@@ -1296,7 +1296,7 @@ static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_
             }
             if (drawn && facing(job->sides[s], job->planes + 4 * s, camera_x, camera_y, camera_z)) {
                 draw_triangles(job->triangles, job->first_triangle[s], job->first_triangle[s + 1],
-                               s, vertices, m, scratch->camera, scratch->stamp, (int64_t)b,
+                               s, job->corners, m, scratch->camera, scratch->stamp, (int64_t)b,
                                cell_fx, cell_fy, cell_cx, cell_cy, cells_x, cells_y, cell_z,
                                cell_owner);
             }
@@ -1420,15 +1420,17 @@ static int output_shape(Py_buffer *const *outputs, Py_ssize_t rows, Py_ssize_t c
 }
 
 static PyObject *footprints(PyObject *self, PyObject *args) {
-    PyObject *o_vertices, *o_first_vertex, *o_centres, *o_radii, *o_planes, *o_triangles;
+    PyObject *o_vertices, *o_first_vertex, *o_centres, *o_radii, *o_planes, *o_corners;
+    PyObject *o_triangles;
     PyObject *o_first_triangle, *o_sides, *o_depths, *o_table, *o_labels, *o_lut, *o_raw, *o_w2c;
     PyObject *o_frames, *o_label, *o_count, *o_visible, *o_whole;
     long long max_masks, cell, least, first, last;
     FootprintJob job;
     Held held = {.count = 0, .function = "footprints"};
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOLOOddLLdddddLLOOOO:footprints", &o_vertices,
-                          &o_first_vertex, &o_centres, &o_radii, &o_planes, &o_triangles,
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOLOOddLLdddddLLOOOO:footprints", &o_vertices,
+                          &o_first_vertex, &o_centres, &o_radii, &o_planes, &o_corners,
+                          &o_triangles,
                           &o_first_triangle, &o_sides, &o_depths,
                           &o_table, &o_labels, &o_lut, &o_raw, &max_masks, &o_w2c, &o_frames,
                           &job.tolerance, &job.occlusion, &cell, &least, &job.parallel,
@@ -1437,7 +1439,7 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
         return NULL;
     }
     Py_buffer *vertices, *first_vertex, *centres, *radii, *planes, *triangles, *first_triangle;
-    Py_buffer *sides;
+    Py_buffer *sides, *corners;
     Py_buffer *depths, *table, *labels, *lut, *raw, *w2c, *frames;
     Py_buffer *outputs[4];
     const ArraySpec specs[] = {
@@ -1446,6 +1448,7 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
         {o_centres, &centres, "centres", 'f', 8, 2, 0},
         {o_radii, &radii, "radii", 'f', 8, 1, 0},
         {o_planes, &planes, "planes", 'f', 8, 2, 0},
+        {o_corners, &corners, "corners", 'f', 8, 2, 0},
         {o_triangles, &triangles, "triangles", 'i', 8, 2, 0},
         {o_first_triangle, &first_triangle, "first_triangle", 'i', 8, 1, 0},
         {o_sides, &sides, "sides", 'i', 1, 1, 0},
@@ -1478,15 +1481,15 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
         ok = fail(&held, "centres / radii must have one row per superpoint (Sx3, S)");
     } else if (planes->shape[1] != 4 || (occluding && planes->shape[0] < num_superpoints)) {
         ok = fail(&held, "planes must be Sx4 (or 0x4 without occlusion)");
-    } else if (triangles->shape[1] != 3 ||
+    } else if (triangles->shape[1] != 3 || corners->shape[1] != 3 ||
                (length(first_triangle) != 0 &&
                 (length(first_triangle) != num_superpoints + 1 ||
                  !indptr_ok((const int64_t *)first_triangle->buf, num_superpoints,
                             triangles->shape[0]))) ||
                !indices_below((const int64_t *)triangles->buf, 3 * triangles->shape[0],
-                              vertices->shape[0])) {
-        ok = fail(&held, "triangles must be Fx3 vertex indices and first_triangle empty or "
-                         "the S+1 offsets of its groups");
+                              corners->shape[0])) {
+        ok = fail(&held, "triangles must be Fx3 indices of the Kx3 corners and "
+                         "first_triangle empty or the S+1 offsets of its groups");
     } else if (length(first_triangle) != 0 &&
                (!occluding || length(sides) != num_superpoints ||
                 planes->shape[0] < num_superpoints)) {
@@ -1528,6 +1531,7 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
     job.radii = (const double *)radii->buf;
     job.planes = (const double *)planes->buf;
     job.triangles = (const int64_t *)triangles->buf;
+    job.corners = (const double *)corners->buf;
     job.first_triangle =
         length(first_triangle) ? (const int64_t *)first_triangle->buf : NULL;
     job.sides = (const int8_t *)sides->buf;
@@ -1555,7 +1559,7 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
     FootprintScratch scratch;
     int allocated = alloc_scratch(&scratch, num_cells, occluding ? job.num_vertices : 0,
                                   occluding ? num_superpoints : 0, max_masks + 1,
-                                  occluding && job.first_triangle ? job.num_vertices : 0);
+                                  occluding && job.first_triangle ? corners->shape[0] : 0);
     int status = OK;
     if (allocated) {
         Py_BEGIN_ALLOW_THREADS

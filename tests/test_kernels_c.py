@@ -322,12 +322,13 @@ def _footprint_args(rng: np.random.Generator, frames: int, height: int, width: i
             "cy": height / 2 - 0.5}
 
 
-def _random_triangles(rng: np.random.Generator, first: np.ndarray, count: int) -> dict:
+def _random_triangles(rng: np.random.Generator, first: np.ndarray, grouped: np.ndarray
+                      ) -> dict:
     """Occluding triangles for _footprint_args: per superpoint up to 12 triangles on random
     vertices (most its own, some of any superpoint: faces across a border; some
     degenerate), every ``sides`` value (0: never drawn, 2: always, +-1: by the camera's
     side of the superpoint's plane)."""
-    num = len(first) - 1
+    num, count = len(first) - 1, len(grouped)
     per = rng.integers(0, 13, num) if num else np.zeros(0, dtype=np.int64)
     corners = []
     for s in range(num):
@@ -343,7 +344,8 @@ def _random_triangles(rng: np.random.Generator, first: np.ndarray, count: int) -
     first_triangle = np.zeros(num + 1, dtype=np.int64)
     np.cumsum(per, out=first_triangle[1:])
     sides = rng.choice(np.array([0, 2, 1, -1], dtype=np.int8), num)
-    return {"triangles": triangles, "first_triangle": first_triangle, "sides": sides}
+    return {"corners": grouped, "triangles": triangles, "first_triangle": first_triangle,
+            "sides": sides}
 
 
 def _run_footprints(kernel, args: dict, frames: np.ndarray, tolerance: float,
@@ -355,12 +357,13 @@ def _run_footprints(kernel, args: dict, frames: np.ndarray, tolerance: float,
     out.append(np.full(shape, -7, dtype=np.int8))
     planes = args["planes"] if occlusion > 0 else np.zeros((0, 4))
     drawn = occlusion > 0 and "triangles" in args
+    corners = args["corners"] if drawn else np.zeros((0, 3))
     triangles = args["triangles"] if drawn else np.zeros((0, 3), dtype=np.int64)
     first_triangle = args["first_triangle"] if drawn else np.zeros(0, dtype=np.int64)
     sides = args["sides"] if drawn else np.zeros(0, dtype=np.int8)
     for first, last in ranges:
         kernel(args["grouped"], args["first"], args["centres"], args["radii"], planes,
-               triangles, first_triangle, sides, args["depths"], NO_TABLE if table is None else table, args["labels"], args["lut"],
+               corners, triangles, first_triangle, sides, args["depths"], NO_TABLE if table is None else table, args["labels"], args["lut"],
                args["raw_offsets"], args["max_masks"], args["world_to_camera"], frames,
                tolerance, occlusion, cell, least, association._PARALLEL, args["fx"], args["fy"],
                args["cx"], args["cy"], first, last, *out)
@@ -386,7 +389,7 @@ def test_footprints_equal_numba(frames: int, height: int, width: int, superpoint
     rng = np.random.default_rng(frames * 1000 + width + superpoints + nan_planes)
     args = _footprint_args(rng, frames, height, width, superpoints, nan_planes, dtype)
     if drawn:
-        args.update(_random_triangles(rng, args["first"], len(args["grouped"])))
+        args.update(_random_triangles(rng, args["first"], args["grouped"]))
     batch = np.array([t for t in (2, 0, 1, 3, 4) if t < frames], dtype=np.int64)
     ranges = ((0, len(batch) // 2), (len(batch) // 2, len(batch)))  # as for_chunks makes them
     results = [_run_footprints(kernel, args, batch, tolerance, occlusion, cell, least, ranges)
@@ -439,7 +442,8 @@ def test_footprints_occlusion_hides_and_ties_go_to_the_lower_mask() -> None:
         for kernel in (association._footprints, kernels.footprints):
             out = [np.zeros((1, 2), dtype=np.int32) for _ in range(3)]
             out.append(np.zeros((1, 2), dtype=np.int8))
-            kernel(grouped, first, centres, radii, planes, np.zeros((0, 3), dtype=np.int64),
+            kernel(grouped, first, centres, radii, planes, np.zeros((0, 3)),
+                   np.zeros((0, 3), dtype=np.int64),
                    np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int8), depths, NO_TABLE,
                    labels, lut,
                    raw_offsets,
@@ -483,9 +487,9 @@ def test_footprints_bad_arguments_raise() -> None:
     with pytest.raises(ValueError, match="planes"):
         run(kernels.footprints, dict(args, planes=np.zeros((0, 4))), frames, 0.05, 0.005, 2,
             3, ((0, 2),))
-    drawn = dict(args, **_random_triangles(rng, args["first"], len(args["grouped"])))
-    bad = dict(drawn, triangles=drawn["triangles"] + len(args["grouped"]))
-    with pytest.raises(ValueError, match="triangles must be Fx3 vertex indices"):
+    drawn = dict(args, **_random_triangles(rng, args["first"], args["grouped"]))
+    bad = dict(drawn, triangles=drawn["triangles"] + len(drawn["corners"]))
+    with pytest.raises(ValueError, match="triangles must be Fx3 indices"):
         run(kernels.footprints, bad, frames, 0.05, 0.005, 2, 3, ((0, 2),))
     bad = dict(drawn, first_triangle=drawn["first_triangle"][:-1])
     with pytest.raises(ValueError, match="first_triangle"):

@@ -17,16 +17,20 @@ lower mask id.
 a surface a centimetre or two behind another one pass (the wall behind a picture or a
 poster), and such a vertex reads the label of the pixel in front of it: the object's mask
 claims the wall. So the kernel keeps, per image cell of ``occlusion_cell`` pixels, the
-superpoint with the nearest depth-tested vertex, and a vertex of another superpoint in that
-cell is *hidden* when the two superpoints lie within 30 degrees of parallel and the nearer
-one lies more than ``occlusion_tolerance`` in front of it (its nearest vertex and, where it
-is planar, its plane along the ray). Hidden vertices leave the footprint, and superpoints
-count as *seen* in a frame by the footprint after this rule. A superpoint hidden (nearly)
-whole in a frame, which would have fewer than ``min_visible_vertices`` left, keeps all of
-them (the underside of a thin table top: the mask in front of it is its own object's),
-unless it continues a surface seen in its own right (:func:`_continuations`: the wall
-patch behind the middle of a door goes on from the wall around the door); then it is seen
-but associated with nothing.
+nearest superpoint, and a vertex of another superpoint in that cell is *hidden* when the
+two superpoints lie within 30 degrees of parallel and the nearer one lies more than
+``occlusion_tolerance`` in front of it (its depth in the cell and, where it is planar, its
+plane along the ray). With the mesh's faces (``occlusion_faces``), the nearest superpoint
+of a cell is the first one its centre sees among the triangles of the superpoints that may
+hide another (:func:`_occluder_sides`), drawn into the cells: a front surface then covers
+every cell it covers in the image, however far apart its vertices lie. Without faces it is
+the one with the nearest depth-tested vertex in the cell. Hidden vertices leave the
+footprint, and superpoints count as *seen* in a frame by the footprint after this rule. A
+superpoint hidden (nearly) whole in a frame, which would have fewer than
+``min_visible_vertices`` left, keeps all of them (the underside of a thin table top: the
+mask in front of it is its own object's), unless it continues a surface seen in its own
+right (:func:`_continuations`: the wall patch behind the middle of a door goes on from the
+wall around the door); then it is seen but associated with nothing.
 
 One numba pass over frames x vertices does projection, depth test and the footprint counts,
 superpoint by superpoint (with the occlusion, a second pass over the recorded vertices of
@@ -102,8 +106,9 @@ class Associations:
 
 @njit(cache=True, nogil=True)
 def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndarray,
-                radii: np.ndarray, planes: np.ndarray, triangles: np.ndarray,
-                first_triangle: np.ndarray, sides: np.ndarray, depths: np.ndarray,
+                radii: np.ndarray, planes: np.ndarray, corners: np.ndarray,
+                triangles: np.ndarray, first_triangle: np.ndarray, sides: np.ndarray,
+                depths: np.ndarray,
                 depth_table: np.ndarray, labels: np.ndarray, lut: np.ndarray,
                 raw_offsets: np.ndarray, max_masks: int, world_to_camera: np.ndarray,
                 frames: np.ndarray, tolerance: float, occlusion: float, cell: int, least: int,
@@ -115,8 +120,9 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
     ``visible`` (int32): the footprint's size, the vertices that pass the depth test and
     (with ``occlusion`` > 0) that no other superpoint hides (:func:`_hidden`), or all of
     them where fewer than ``least`` would be left; ``whole`` (int8) is 1 there. The nearest
-    superpoint of a cell is the one whose ``triangles`` (F x 3 indices into ``vertices``,
-    grouped by superpoint: ``first_triangle`` S+1 offsets) the cell's centre sees first
+    superpoint of a cell is the one whose ``triangles`` (F x 3 indices into ``corners``,
+    K x 3 world metres; grouped by superpoint: ``first_triangle`` S+1 offsets) the cell's
+    centre sees first
     (:func:`_draw_triangles`; a superpoint's only in frames whose camera lies where its
     ``sides``, see :func:`_occluder_sides`, say it may hide something), or, with an empty
     ``first_triangle``, the one with the nearest depth-tested vertex in the cell.
@@ -143,8 +149,8 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
     point_cell = np.empty(kept, dtype=np.int64)
     point_label = np.empty(kept, dtype=np.int64)
     hidden = np.empty(kept, dtype=np.bool_)
-    camera = np.empty((len(vertices) if drawn else 0, 3))
-    stamp = np.full(len(vertices) if drawn else 0, -1, dtype=np.int64)
+    camera = np.empty((len(corners) if drawn else 0, 3))
+    stamp = np.full(len(corners) if drawn else 0, -1, dtype=np.int64)
     listed = np.empty(num_superpoints if occluding else 0, dtype=np.int64)
     listed_first = np.empty(num_superpoints + 1 if occluding else 0, dtype=np.int64)
     counts = np.zeros(max_masks + 1, dtype=np.int32)
@@ -180,7 +186,7 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
                 num_listed += 1
             if drawn and _facing(sides[s], planes[s], camera_x, camera_y, camera_z):
                 _draw_triangles(triangles, first_triangle[s], first_triangle[s + 1], s,
-                                vertices, m, camera, stamp, b, cell_fx, cell_fy, cell_cx,
+                                corners, m, camera, stamp, b, cell_fx, cell_fy, cell_cx,
                                 cell_cy, cells_x, cells_y, cell_z, cell_owner)
             for i in range(first_vertex[s], first_vertex[s + 1]):
                 vx, vy, vz = vertices[i, 0], vertices[i, 1], vertices[i, 2]
@@ -258,21 +264,21 @@ def _facing(side: int, plane: np.ndarray, x: float, y: float, z: float) -> bool:
 
 
 @njit(cache=True, nogil=True)
-def _draw_triangles(corners: np.ndarray, low: int, high: int, s: int, vertices: np.ndarray,
+def _draw_triangles(triangles: np.ndarray, low: int, high: int, s: int, corners: np.ndarray,
                     m: np.ndarray, camera: np.ndarray, stamp: np.ndarray, row: int, fx: float,
                     fy: float, cx: float, cy: float, cells_x: int, cells_y: int,
                     cell_z: np.ndarray, cell_owner: np.ndarray) -> None:  # pragma: no cover
-    """Z-buffer triangles ``low..high-1`` of superpoint ``s`` (``corners``: indices into
-    ``vertices``) into the cells: each cell centre a triangle covers takes its depth there
+    """Z-buffer ``triangles`` ``low..high-1`` of superpoint ``s`` (indices into ``corners``,
+    world metres) into the cells: each cell centre a triangle covers takes its depth there
     (``cell_z``, metres) and ``s`` (``cell_owner``) where that is nearer than what the cell
     holds. ``m`` world-to-camera; ``fx .. cy`` the pinhole of the cell grid; ``camera`` holds
     the cell coordinates and depth (u, v, z) of the vertices whose ``stamp`` is ``row`` (the
     others are projected here). Triangles with a corner nearer than ``_NEAR`` are skipped."""
     for f in range(low, high):
-        a, b, c = corners[f, 0], corners[f, 1], corners[f, 2]
+        a, b, c = triangles[f, 0], triangles[f, 1], triangles[f, 2]
         for i in (a, b, c):
             if stamp[i] != row:
-                vx, vy, vz = vertices[i, 0], vertices[i, 1], vertices[i, 2]
+                vx, vy, vz = corners[i, 0], corners[i, 1], corners[i, 2]
                 z = m[2, 0] * vx + m[2, 1] * vy + m[2, 2] * vz + m[2, 3]
                 camera[i, 2] = z
                 if z >= _NEAR:
@@ -447,19 +453,20 @@ def _occluder_sides(centres: np.ndarray, radii: np.ndarray, planes: np.ndarray,
     return sides
 
 
-def _occluder_triangles(faces: np.ndarray, superpoints: np.ndarray, layered: np.ndarray
-                        ) -> tuple[np.ndarray, np.ndarray]:
-    """The faces of the ``layered`` superpoints (bool per superpoint) (F x 3 int64 indices of the vertices as
-    grouped by superpoint, see :func:`_superpoint_spheres`), grouped by the superpoint of a
-    face's first vertex, and the S+1 offsets of the groups."""
-    position = np.empty(len(superpoints), dtype=np.int64)
-    position[np.argsort(superpoints, kind="stable")] = np.arange(len(superpoints))
+def _occluder_triangles(vertices: np.ndarray, faces: np.ndarray, superpoints: np.ndarray,
+                        layered: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The faces of the ``layered`` superpoints (bool per superpoint), grouped by the
+    superpoint of a face's first vertex: their corners (K x 3 float64 world metres, the
+    vertices they use), the faces as indices into those (F x 3 int64) and the S+1 offsets
+    of the groups."""
     owner = superpoints[faces[:, 0]]
     chosen = np.flatnonzero(layered[owner])
     chosen = chosen[np.argsort(owner[chosen], kind="stable")]
+    used, local = np.unique(faces[chosen], return_inverse=True)
     first = np.zeros(len(layered) + 1, dtype=np.int64)
     np.cumsum(np.bincount(owner[chosen], minlength=len(layered)), out=first[1:])
-    return np.ascontiguousarray(position[faces[chosen]]), first
+    return (np.ascontiguousarray(np.asarray(vertices, np.float64)[used]),
+            local.reshape(-1, 3).astype(np.int64), first)
 
 
 def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_superpoints: int,
@@ -484,13 +491,13 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
     planes = (_superpoint_planes(grouped, first, centres, _FLATNESS) if occlusion > 0
               else np.zeros((0, 4)))
     drawn = occlusion > 0 and params.occlusion_faces and faces is not None and len(faces) > 0
-    triangles, first_triangle = np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=np.int64)
-    sides = np.zeros(0, dtype=np.int8)
+    corners, triangles = np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
+    first_triangle, sides = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int8)
     if drawn:
         reach = float(params.visibility_tolerance) + 2 * _FLATNESS
         sides = _occluder_sides(centres, radii, planes, occlusion, reach)
-        triangles, first_triangle = _occluder_triangles(np.asarray(faces), superpoints,
-                                                        sides != 0)
+        corners, triangles, first_triangle = _occluder_triangles(
+            vertices, np.asarray(faces), superpoints, sides != 0)
     cell = params.occlusion_cell_for(intrinsics.width, drawn)
     least = max(1, params.min_visible_vertices)
     native = (_compiled is not None and grouped.dtype == np.float64
@@ -509,13 +516,11 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
         def batch_rows(a: int, b: int, frames: np.ndarray = frames, label: np.ndarray = label,
                        count: np.ndarray = count, visible: np.ndarray = visible,
                        whole: np.ndarray = whole) -> None:
-            kernel(grouped, first, centres, radii, planes, triangles, first_triangle, sides, depths,
-                   table, labels,
-                   frame_labels.lut, frame_labels.raw_offsets, max_masks, world_to_camera,
-                   frames, float(params.visibility_tolerance), occlusion, cell,
-                   least, _PARALLEL,
-                   intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, a, b,
-                   label, count, visible, whole)
+            kernel(grouped, first, centres, radii, planes, corners, triangles, first_triangle,
+                   sides, depths, table, labels, frame_labels.lut, frame_labels.raw_offsets,
+                   max_masks, world_to_camera, frames, float(params.visibility_tolerance),
+                   occlusion, cell, least, _PARALLEL, intrinsics.fx, intrinsics.fy,
+                   intrinsics.cx, intrinsics.cy, a, b, label, count, visible, whole)
 
         for_chunks(len(frames), batch_rows)
         opened |= ((visible >= least) & (whole == 0)).any(axis=0)
