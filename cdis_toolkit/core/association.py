@@ -436,6 +436,7 @@ def _occluder_sides(centres: np.ndarray, radii: np.ndarray, planes: np.ndarray,
     found = cKDTree(centres).query_ball_point(centres, 2.0 * radii + reach)
     a = np.repeat(np.arange(len(centres)), [len(f) for f in found])
     b = np.fromiter(itertools.chain.from_iterable(found), dtype=np.int64, count=len(a))
+    del found
     near = (a != b) & (np.linalg.norm(centres[a] - centres[b], axis=1)
                        <= radii[a] + radii[b] + reach) & ~rough[a]
     a, b = a[near], b[near]
@@ -461,12 +462,16 @@ def _occluder_triangles(vertices: np.ndarray, faces: np.ndarray, superpoints: np
     of the groups."""
     owner = superpoints[faces[:, 0]]
     chosen = np.flatnonzero(layered[owner])
-    chosen = chosen[np.argsort(owner[chosen], kind="stable")]
-    used, local = np.unique(faces[chosen], return_inverse=True)
+    owner = owner[chosen]
+    chosen = chosen[np.argsort(owner, kind="stable")]
     first = np.zeros(len(layered) + 1, dtype=np.int64)
-    np.cumsum(np.bincount(owner[chosen], minlength=len(layered)), out=first[1:])
+    np.cumsum(np.bincount(owner, minlength=len(layered)), out=first[1:])
+    corner_faces = faces[chosen]
+    used = np.zeros(len(vertices), dtype=bool)
+    used[corner_faces] = True
+    local = np.cumsum(used, dtype=np.int64) - 1  # the index of each used vertex among them
     return (np.ascontiguousarray(np.asarray(vertices, np.float64)[used]),
-            local.reshape(-1, 3).astype(np.int64), first)
+            local[corner_faces], first)
 
 
 def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_superpoints: int,
@@ -526,14 +531,14 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
         opened |= ((visible >= least) & (whole == 0)).any(axis=0)
         seen_rows, seen_cols = np.nonzero(visible >= least)
         seen_pieces.append((frames[seen_rows], seen_cols.astype(np.int64)))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            share = count / np.maximum(visible, 1)
-        ok = (visible >= least) & (label > 0) & (share >= params.association_share)
-        rows, cols = np.nonzero(ok)
+        rows, cols = np.nonzero((visible >= least) & (label > 0))
+        share = count[rows, cols] / visible[rows, cols]  # visible >= least >= 1 there
+        won = share >= params.association_share
+        rows, cols, share = rows[won], cols[won], share[won]
         frame = frames[rows]
         slot = frame_labels.offsets[frame] + label[rows, cols]
         pieces.append((frame, cols.astype(np.int64), slot.astype(np.int64),
-                       share[rows, cols].astype(np.float32)))
+                       share.astype(np.float32)))
     if pieces:
         frame, superpoint, slot, share_all = (np.concatenate(parts) for parts in zip(*pieces, strict=True))
         seen_frame, seen_superpoint = (np.concatenate(parts) for parts in zip(*seen_pieces, strict=True))
