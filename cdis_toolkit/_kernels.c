@@ -1010,7 +1010,8 @@ static inline double max3(double a, double b, double c) {
 
 typedef struct {
     const double *vertices, *centres, *radii, *planes, *corners, *world_to_camera;
-    const int64_t *first_vertex, *triangles, *first_triangle, *raw_offsets, *frames;
+    const int64_t *first_vertex, *first_corner, *triangles, *first_triangle, *raw_offsets;
+    const int64_t *frames;
     const int8_t *sides;
     DepthMaps depths;
     const void *labels;
@@ -1034,7 +1035,7 @@ typedef struct {
 typedef struct {
     ProjectedBlock *block;
     double *cell_z, *point, *camera;
-    int64_t *cell_owner, *point_cell, *point_label, *listed, *listed_first, *touched, *stamp;
+    int64_t *cell_owner, *point_cell, *point_label, *listed, *listed_first, *touched;
     unsigned char *hidden;
     int32_t *counts;
 } FootprintScratch;
@@ -1044,7 +1045,6 @@ static void free_scratch(FootprintScratch *scratch) {
     free(scratch->cell_z);
     free(scratch->point);
     free(scratch->camera);
-    free(scratch->stamp);
     free(scratch->cell_owner);
     free(scratch->point_cell);
     free(scratch->point_label);
@@ -1074,11 +1074,7 @@ static int alloc_scratch(FootprintScratch *scratch, int64_t num_cells, int64_t k
     scratch->touched = (int64_t *)allocate(masks, sizeof(int64_t));
     scratch->counts = (int32_t *)calloc((size_t)masks, sizeof(int32_t));
     scratch->camera = (double *)allocate(3 * drawn, sizeof(double));
-    scratch->stamp = (int64_t *)allocate(drawn, sizeof(int64_t));
-    for (int64_t i = 0; scratch->stamp && i < drawn; i++) {
-        scratch->stamp[i] = -1;
-    }
-    return scratch->camera && scratch->stamp && scratch->block && scratch->cell_z && scratch->cell_owner && scratch->point &&
+    return scratch->camera && scratch->block && scratch->cell_z && scratch->cell_owner && scratch->point &&
            scratch->point_cell && scratch->point_label && scratch->hidden && scratch->listed &&
            scratch->listed_first && scratch->touched && scratch->counts;
 }
@@ -1155,31 +1151,27 @@ static inline int facing(int8_t side, const double *plane, double x, double y, d
 }
 
 /* association._draw_triangles: z-buffer triangles low..high-1 of superpoint s (indices
- * into corners) into the cells; fx..cy the pinhole of the cell grid; camera holds the cell
- * coordinates and depth of the corners whose stamp is row. */
+ * into its corners start..stop-1) into the cells; fx..cy the pinhole of the cell grid;
+ * camera receives the corners' cell coordinates and depth. */
 static void draw_triangles(const int64_t *triangles, int64_t low, int64_t high, int64_t s,
-                           const double *corners, const double *m, double *camera,
-                           int64_t *stamp, int64_t row, double fx, double fy, double cx,
+                           const double *corners, int64_t start, int64_t stop,
+                           const double *m, double *camera, double fx, double fy, double cx,
                            double cy, int64_t cells_x, int64_t cells_y, double *cell_z,
                            int64_t *cell_owner) {
+    for (int64_t i = start; i < stop; i++) {
+        const double *w = corners + 3 * i;
+        double vx = w[0], vy = w[1], vz = w[2];
+        double z = m[8] * vx + m[9] * vy + m[10] * vz + m[11];
+        camera[3 * i + 2] = z;
+        if (z >= NEAR) {
+            double x = m[0] * vx + m[1] * vy + m[2] * vz + m[3];
+            double y = m[4] * vx + m[5] * vy + m[6] * vz + m[7];
+            camera[3 * i] = x * fx / z + cx;
+            camera[3 * i + 1] = y * fy / z + cy;
+        }
+    }
     for (int64_t f = low; f < high; f++) {
         const int64_t *t = triangles + 3 * f;
-        for (int k = 0; k < 3; k++) {
-            int64_t i = t[k];
-            if (stamp[i] != row) {
-                const double *w = corners + 3 * i;
-                double vx = w[0], vy = w[1], vz = w[2];
-                double z = m[8] * vx + m[9] * vy + m[10] * vz + m[11];
-                camera[3 * i + 2] = z;
-                if (z >= NEAR) {
-                    double x = m[0] * vx + m[1] * vy + m[2] * vz + m[3];
-                    double y = m[4] * vx + m[5] * vy + m[6] * vz + m[7];
-                    camera[3 * i] = x * fx / z + cx;
-                    camera[3 * i + 1] = y * fy / z + cy;
-                }
-                stamp[i] = row;
-            }
-        }
         const double *pa = camera + 3 * t[0], *pb = camera + 3 * t[1], *pc = camera + 3 * t[2];
         double za = pa[2], zb = pb[2], zc = pc[2];
         if (!(za >= NEAR && zb >= NEAR && zc >= NEAR)) {
@@ -1296,9 +1288,9 @@ static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_
             }
             if (drawn && facing(job->sides[s], job->planes + 4 * s, camera_x, camera_y, camera_z)) {
                 draw_triangles(job->triangles, job->first_triangle[s], job->first_triangle[s + 1],
-                               s, job->corners, m, scratch->camera, scratch->stamp, (int64_t)b,
-                               cell_fx, cell_fy, cell_cx, cell_cy, cells_x, cells_y, cell_z,
-                               cell_owner);
+                               s, job->corners, job->first_corner[s], job->first_corner[s + 1],
+                               m, scratch->camera, cell_fx, cell_fy, cell_cx, cell_cy, cells_x,
+                               cells_y, cell_z, cell_owner);
             }
             const int64_t vertex_end = first_vertex[s + 1];
             for (int64_t i0 = first_vertex[s]; i0 < vertex_end; i0 += WARP_BLOCK) {
@@ -1410,6 +1402,92 @@ static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_
     return OK;
 }
 
+/* Whether the triangles of each group index only the corners of the same group. */
+static int triangles_in_groups(const int64_t *triangles, const int64_t *first_triangle,
+                               const int64_t *first_corner, Py_ssize_t groups) {
+    for (Py_ssize_t s = 0; s < groups; s++) {
+        for (int64_t k = 3 * first_triangle[s]; k < 3 * first_triangle[s + 1]; k++) {
+            if (triangles[k] < first_corner[s] || triangles[k] >= first_corner[s + 1]) {
+                return 0;
+            }
+        }
+    }
+    return 1;
+}
+
+/* association._group_corners: per group of faces, its vertices in first-appearance order;
+ * returns the number of corners. */
+static PyObject *group_corners(PyObject *self, PyObject *args) {
+    PyObject *o_faces, *o_first_face, *o_group_of, *o_corner_of, *o_used, *o_first_corner;
+    PyObject *o_local;
+    Held held = {.count = 0, .function = "group_corners"};
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOO:group_corners", &o_faces, &o_first_face, &o_group_of,
+                          &o_corner_of, &o_used, &o_first_corner, &o_local)) {
+        return NULL;
+    }
+    Py_buffer *faces, *first_face, *group_of, *corner_of, *used, *first_corner, *local;
+    const ArraySpec specs[] = {
+        {o_faces, &faces, "faces", 'i', 8, 2, 0},
+        {o_first_face, &first_face, "first_face", 'i', 8, 1, 0},
+        {o_group_of, &group_of, "group_of", 'i', 8, 1, 1},
+        {o_corner_of, &corner_of, "corner_of", 'i', 8, 1, 1},
+        {o_used, &used, "used", 'i', 8, 1, 1},
+        {o_first_corner, &first_corner, "first_corner", 'i', 8, 1, 1},
+        {o_local, &local, "local", 'i', 8, 2, 1},
+    };
+    if (!array_args(&held, specs, COUNT_OF(specs))) {
+        return NULL;
+    }
+    Py_ssize_t num_faces = faces->shape[0], groups = length(first_face) - 1;
+    Py_ssize_t num_vertices = length(group_of);
+    const int64_t *fv = (const int64_t *)faces->buf, *ff = (const int64_t *)first_face->buf;
+    int ok = 1;
+    if (faces->shape[1] != 3 || local->shape[0] != num_faces || local->shape[1] != 3) {
+        ok = fail(&held, "faces and local must be Fx3");
+    } else if (groups < 0 || length(first_corner) != groups + 1 ||
+               !indptr_ok(ff, groups, num_faces)) {
+        ok = fail(&held, "first_face must be the S+1 offsets of the faces' groups and "
+                         "first_corner as long");
+    } else if (length(corner_of) != num_vertices || length(used) < 3 * num_faces ||
+               !indices_below(fv, 3 * num_faces, num_vertices)) {
+        ok = fail(&held, "faces must index group_of and corner_of (one per vertex), and used "
+                         "hold 3 per face");
+    }
+    for (Py_ssize_t v = 0; ok && v < num_vertices; v++) {
+        if (((const int64_t *)group_of->buf)[v] != -1) {
+            ok = fail(&held, "group_of must start at -1");
+        }
+    }
+    if (!ok) {
+        release_all(&held);
+        return NULL;
+    }
+    int64_t *group = (int64_t *)group_of->buf, *corner = (int64_t *)corner_of->buf;
+    int64_t *out = (int64_t *)used->buf, *fc = (int64_t *)first_corner->buf;
+    int64_t *lc = (int64_t *)local->buf, count = 0;
+    Py_BEGIN_ALLOW_THREADS
+    fc[0] = 0;
+    for (Py_ssize_t g = 0; g < groups; g++) {
+        for (int64_t f = ff[g]; f < ff[g + 1]; f++) {
+            for (int k = 0; k < 3; k++) {
+                int64_t v = fv[3 * f + k];
+                if (group[v] != g) {
+                    group[v] = g;
+                    corner[v] = count;
+                    out[count] = v;
+                    count++;
+                }
+                lc[3 * f + k] = corner[v];
+            }
+        }
+        fc[g + 1] = count;
+    }
+    Py_END_ALLOW_THREADS
+    release_all(&held);
+    return PyLong_FromLongLong(count);
+}
+
 static int output_shape(Py_buffer *const *outputs, Py_ssize_t rows, Py_ssize_t columns) {
     for (int i = 0; i < 4; i++) {
         if (outputs[i]->shape[0] != rows || outputs[i]->shape[1] != columns) {
@@ -1421,16 +1499,16 @@ static int output_shape(Py_buffer *const *outputs, Py_ssize_t rows, Py_ssize_t c
 
 static PyObject *footprints(PyObject *self, PyObject *args) {
     PyObject *o_vertices, *o_first_vertex, *o_centres, *o_radii, *o_planes, *o_corners;
-    PyObject *o_triangles;
+    PyObject *o_first_corner, *o_triangles;
     PyObject *o_first_triangle, *o_sides, *o_depths, *o_table, *o_labels, *o_lut, *o_raw, *o_w2c;
     PyObject *o_frames, *o_label, *o_count, *o_visible, *o_whole;
     long long max_masks, cell, least, first, last;
     FootprintJob job;
     Held held = {.count = 0, .function = "footprints"};
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOLOOddLLdddddLLOOOO:footprints", &o_vertices,
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOLOOddLLdddddLLOOOO:footprints", &o_vertices,
                           &o_first_vertex, &o_centres, &o_radii, &o_planes, &o_corners,
-                          &o_triangles,
+                          &o_first_corner, &o_triangles,
                           &o_first_triangle, &o_sides, &o_depths,
                           &o_table, &o_labels, &o_lut, &o_raw, &max_masks, &o_w2c, &o_frames,
                           &job.tolerance, &job.occlusion, &cell, &least, &job.parallel,
@@ -1439,7 +1517,7 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
         return NULL;
     }
     Py_buffer *vertices, *first_vertex, *centres, *radii, *planes, *triangles, *first_triangle;
-    Py_buffer *sides, *corners;
+    Py_buffer *sides, *corners, *first_corner;
     Py_buffer *depths, *table, *labels, *lut, *raw, *w2c, *frames;
     Py_buffer *outputs[4];
     const ArraySpec specs[] = {
@@ -1449,6 +1527,7 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
         {o_radii, &radii, "radii", 'f', 8, 1, 0},
         {o_planes, &planes, "planes", 'f', 8, 2, 0},
         {o_corners, &corners, "corners", 'f', 8, 2, 0},
+        {o_first_corner, &first_corner, "first_corner", 'i', 8, 1, 0},
         {o_triangles, &triangles, "triangles", 'i', 8, 2, 0},
         {o_first_triangle, &first_triangle, "first_triangle", 'i', 8, 1, 0},
         {o_sides, &sides, "sides", 'i', 1, 1, 0},
@@ -1494,6 +1573,15 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
                (!occluding || length(sides) != num_superpoints ||
                 planes->shape[0] < num_superpoints)) {
         ok = fail(&held, "with triangles, sides and planes need one entry per superpoint");
+    } else if (length(first_triangle) != 0 &&
+               (length(first_corner) != num_superpoints + 1 ||
+                !indptr_ok((const int64_t *)first_corner->buf, num_superpoints,
+                           corners->shape[0]) ||
+                !triangles_in_groups((const int64_t *)triangles->buf,
+                                     (const int64_t *)first_triangle->buf,
+                                     (const int64_t *)first_corner->buf, num_superpoints))) {
+        ok = fail(&held, "first_corner must be the S+1 offsets of the corners' groups, and "
+                         "each group's triangles index its own corners");
     } else if (!depth_maps(&held, depths, table, &job.depths)) {
         ok = 0;
     } else if (memcmp(labels->shape, depths->shape, 3 * sizeof(Py_ssize_t)) != 0) {
@@ -1532,6 +1620,7 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
     job.planes = (const double *)planes->buf;
     job.triangles = (const int64_t *)triangles->buf;
     job.corners = (const double *)corners->buf;
+    job.first_corner = (const int64_t *)first_corner->buf;
     job.first_triangle =
         length(first_triangle) ? (const int64_t *)first_triangle->buf : NULL;
     job.sides = (const int8_t *)sides->buf;
@@ -1847,9 +1936,12 @@ static PyMethodDef methods[] = {
     {"opportunities", opportunities, METH_VARARGS,
      "opportunities(c_indptr, c_indices, p_indptr, p_indices, s_indptr, s_indices, "
      "num_superpoints, out): cdis_toolkit.core.merging._opportunities into out."},
+    {"group_corners", group_corners, METH_VARARGS,
+     "group_corners(faces, first_face, group_of, corner_of, used, first_corner, local) -> "
+     "count: cdis_toolkit.core.association._group_corners."},
     {"footprints", footprints, METH_VARARGS,
-     "footprints(vertices, first_vertex, centres, radii, planes, depths, depth_table, labels, "
-     "lut, "
+     "footprints(vertices, first_vertex, centres, radii, planes, corners, first_corner, "
+     "triangles, first_triangle, sides, depths, depth_table, labels, lut, "
      "raw_offsets, max_masks, world_to_camera, frames, tolerance, occlusion, cell, least, "
      "parallel, fx, fy, cx, cy, first, last, best_label, best_count, visible, whole): "
      "cdis_toolkit.core.association._footprints."},

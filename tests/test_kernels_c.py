@@ -324,28 +324,32 @@ def _footprint_args(rng: np.random.Generator, frames: int, height: int, width: i
 
 def _random_triangles(rng: np.random.Generator, first: np.ndarray, grouped: np.ndarray
                       ) -> dict:
-    """Occluding triangles for _footprint_args: per superpoint up to 12 triangles on random
-    vertices (most its own, some of any superpoint: faces across a border; some
-    degenerate), every ``sides`` value (0: never drawn, 2: always, +-1: by the camera's
-    side of the superpoint's plane)."""
+    """Occluding triangles for _footprint_args, as _occluder_triangles groups them: per
+    superpoint a few corners (most its own vertices, some of any superpoint: faces across a
+    border) and up to 12 triangles on them (some degenerate); every ``sides`` value (0:
+    never drawn, 2: always, +-1: by the camera's side of the superpoint's plane)."""
     num, count = len(first) - 1, len(grouped)
-    per = rng.integers(0, 13, num) if num else np.zeros(0, dtype=np.int64)
-    corners = []
+    corners, first_corner = [], [0]
+    triangles, first_triangle = [], [0]
     for s in range(num):
-        for _ in range(per[s]):
-            if first[s + 1] > first[s] and rng.random() < 0.8:
-                corners.append(rng.integers(first[s], first[s + 1], 3))
-            else:
-                corners.append(rng.integers(0, max(count, 1), 3))
+        own = np.arange(first[s], first[s + 1])
+        chosen = list(own[rng.random(len(own)) < 0.8])
+        if count and rng.random() < 0.5:
+            chosen += list(rng.integers(0, count, 2))  # vertices of other superpoints
+        for _ in range(int(rng.integers(0, 13)) if len(chosen) >= 3 else 0):
+            picked = first_corner[-1] + rng.integers(0, len(chosen), 3)
             if rng.random() < 0.05:
-                corners[-1][2] = corners[-1][1]  # zero area
-    triangles = (np.array(corners, dtype=np.int64).reshape(-1, 3) if count
-                 else np.zeros((0, 3), dtype=np.int64))
-    first_triangle = np.zeros(num + 1, dtype=np.int64)
-    np.cumsum(per, out=first_triangle[1:])
-    sides = rng.choice(np.array([0, 2, 1, -1], dtype=np.int8), num)
-    return {"corners": grouped, "triangles": triangles, "first_triangle": first_triangle,
-            "sides": sides}
+                picked[2] = picked[1]  # zero area
+            triangles.append(picked)
+        corners += chosen
+        first_corner.append(len(corners))
+        first_triangle.append(len(triangles))
+    return {"corners": np.ascontiguousarray(grouped[np.array(corners, dtype=np.int64)]
+                                            .reshape(-1, 3)),
+            "first_corner": np.array(first_corner, dtype=np.int64),
+            "triangles": np.array(triangles, dtype=np.int64).reshape(-1, 3),
+            "first_triangle": np.array(first_triangle, dtype=np.int64),
+            "sides": rng.choice(np.array([0, 2, 1, -1], dtype=np.int8), num)}
 
 
 def _run_footprints(kernel, args: dict, frames: np.ndarray, tolerance: float,
@@ -358,12 +362,13 @@ def _run_footprints(kernel, args: dict, frames: np.ndarray, tolerance: float,
     planes = args["planes"] if occlusion > 0 else np.zeros((0, 4))
     drawn = occlusion > 0 and "triangles" in args
     corners = args["corners"] if drawn else np.zeros((0, 3))
+    first_corner = args["first_corner"] if drawn else np.zeros(0, dtype=np.int64)
     triangles = args["triangles"] if drawn else np.zeros((0, 3), dtype=np.int64)
     first_triangle = args["first_triangle"] if drawn else np.zeros(0, dtype=np.int64)
     sides = args["sides"] if drawn else np.zeros(0, dtype=np.int8)
     for first, last in ranges:
         kernel(args["grouped"], args["first"], args["centres"], args["radii"], planes,
-               corners, triangles, first_triangle, sides, args["depths"], NO_TABLE if table is None else table, args["labels"], args["lut"],
+               corners, first_corner, triangles, first_triangle, sides, args["depths"], NO_TABLE if table is None else table, args["labels"], args["lut"],
                args["raw_offsets"], args["max_masks"], args["world_to_camera"], frames,
                tolerance, occlusion, cell, least, association._PARALLEL, args["fx"], args["fy"],
                args["cx"], args["cy"], first, last, *out)
@@ -443,7 +448,7 @@ def test_footprints_occlusion_hides_and_ties_go_to_the_lower_mask() -> None:
             out = [np.zeros((1, 2), dtype=np.int32) for _ in range(3)]
             out.append(np.zeros((1, 2), dtype=np.int8))
             kernel(grouped, first, centres, radii, planes, np.zeros((0, 3)),
-                   np.zeros((0, 3), dtype=np.int64),
+                   np.zeros(0, dtype=np.int64), np.zeros((0, 3), dtype=np.int64),
                    np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int8), depths, NO_TABLE,
                    labels, lut,
                    raw_offsets,
@@ -496,6 +501,14 @@ def test_footprints_bad_arguments_raise() -> None:
         run(kernels.footprints, bad, frames, 0.05, 0.005, 2, 3, ((0, 2),))
     bad = dict(drawn, sides=drawn["sides"][:-1])
     with pytest.raises(ValueError, match="sides and planes"):
+        run(kernels.footprints, bad, frames, 0.05, 0.005, 2, 3, ((0, 2),))
+    bad = dict(drawn, first_corner=drawn["first_corner"][:-1])
+    with pytest.raises(ValueError, match="first_corner"):
+        run(kernels.footprints, bad, frames, 0.05, 0.005, 2, 3, ((0, 2),))
+    shifted = drawn["first_corner"].copy()
+    shifted[1:-1] = 0  # every group but the last is empty: the triangles index outside theirs
+    bad = dict(drawn, first_corner=shifted)
+    with pytest.raises(ValueError, match="its own corners"):
         run(kernels.footprints, bad, frames, 0.05, 0.005, 2, 3, ((0, 2),))
     with pytest.raises(ValueError, match="C-contiguous"):
         run(kernels.footprints, dict(args, labels=np.asfortranarray(args["labels"])), frames,
@@ -815,3 +828,51 @@ def test_kernel_table_refuses_depths_and_scales_that_do_not_go_together() -> Non
         kernel_table(np.zeros((1, 2, 2), np.uint16), 0.0)
     with pytest.raises(ValueError, match="float32 metres none"):
         kernel_table(np.zeros((1, 2, 2), np.float32), 1000.0)
+
+
+def _run_group_corners(kernel, faces: np.ndarray, first_face: np.ndarray,
+                       num_vertices: int) -> tuple:
+    used = np.full(3 * len(faces), -7, dtype=np.int64)
+    first_corner = np.full(len(first_face), -7, dtype=np.int64)
+    local = np.full((len(faces), 3), -7, dtype=np.int64)
+    count = kernel(faces, first_face, np.full(num_vertices, -1, dtype=np.int64),
+                   np.zeros(num_vertices, dtype=np.int64), used, first_corner, local)
+    return count, used, first_corner, local
+
+
+@pytest.mark.parametrize(("faces", "groups", "vertices"), [(0, 0, 5), (1, 1, 3), (40, 6, 30),
+                                                          (300, 20, 90)])
+def test_group_corners_equal_numba(faces: int, groups: int, vertices: int) -> None:
+    rng = np.random.default_rng(faces + groups)
+    triangles = rng.integers(0, vertices, (faces, 3)).astype(np.int64)
+    cuts = np.sort(rng.integers(0, faces + 1, max(groups - 1, 0)))
+    first_face = np.concatenate([[0], cuts, [faces]]).astype(np.int64)[:groups + 1]
+    if groups == 0:
+        first_face = np.zeros(1, dtype=np.int64)
+        triangles = triangles[:0]
+    results = [_run_group_corners(kernel, triangles, first_face, vertices)
+               for kernel in (association._group_corners, kernels.group_corners)]
+    assert results[0][0] == results[1][0]
+    for a, b in zip(results[0][1:], results[1][1:], strict=True):
+        _same(a, b)
+    count, used, first_corner, local = results[1]
+    # every face's corners are its own vertices, within its group's corners
+    for g in range(len(first_face) - 1):
+        for f in range(first_face[g], first_face[g + 1]):
+            assert (used[local[f]] == triangles[f]).all()
+            assert ((local[f] >= first_corner[g]) & (local[f] < first_corner[g + 1])).all()
+        group_vertices = used[first_corner[g]:first_corner[g + 1]]
+        assert len(set(group_vertices.tolist())) == len(group_vertices)  # each vertex once
+
+
+def test_group_corners_bad_arguments_raise() -> None:
+    faces = np.array([[0, 1, 2], [2, 3, 4]], dtype=np.int64)
+    first_face = np.array([0, 1, 2], dtype=np.int64)
+    with pytest.raises(ValueError, match="faces must index"):
+        _run_group_corners(kernels.group_corners, faces, first_face, 4)
+    with pytest.raises(ValueError, match="first_face"):
+        _run_group_corners(kernels.group_corners, faces, np.array([0, 3], dtype=np.int64), 5)
+    with pytest.raises(ValueError, match="group_of must start at -1"):
+        kernels.group_corners(faces, first_face, np.zeros(5, dtype=np.int64),
+                              np.zeros(5, dtype=np.int64), np.zeros(6, dtype=np.int64),
+                              np.zeros(3, dtype=np.int64), np.zeros((2, 3), dtype=np.int64))

@@ -107,8 +107,8 @@ class Associations:
 @njit(cache=True, nogil=True)
 def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndarray,
                 radii: np.ndarray, planes: np.ndarray, corners: np.ndarray,
-                triangles: np.ndarray, first_triangle: np.ndarray, sides: np.ndarray,
-                depths: np.ndarray,
+                first_corner: np.ndarray, triangles: np.ndarray, first_triangle: np.ndarray,
+                sides: np.ndarray, depths: np.ndarray,
                 depth_table: np.ndarray, labels: np.ndarray, lut: np.ndarray,
                 raw_offsets: np.ndarray, max_masks: int, world_to_camera: np.ndarray,
                 frames: np.ndarray, tolerance: float, occlusion: float, cell: int, least: int,
@@ -121,8 +121,8 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
     (with ``occlusion`` > 0) that no other superpoint hides (:func:`_hidden`), or all of
     them where fewer than ``least`` would be left; ``whole`` (int8) is 1 there. The nearest
     superpoint of a cell is the one whose ``triangles`` (F x 3 indices into ``corners``,
-    K x 3 world metres; grouped by superpoint: ``first_triangle`` S+1 offsets) the cell's
-    centre sees first
+    K x 3 world metres; both grouped by superpoint: ``first_triangle`` and ``first_corner``
+    S+1 offsets) the cell's centre sees first
     (:func:`_draw_triangles`; a superpoint's only in frames whose camera lies where its
     ``sides``, see :func:`_occluder_sides`, say it may hide something), or, with an empty
     ``first_triangle``, the one with the nearest depth-tested vertex in the cell.
@@ -150,7 +150,6 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
     point_label = np.empty(kept, dtype=np.int64)
     hidden = np.empty(kept, dtype=np.bool_)
     camera = np.empty((len(corners) if drawn else 0, 3))
-    stamp = np.full(len(corners) if drawn else 0, -1, dtype=np.int64)
     listed = np.empty(num_superpoints if occluding else 0, dtype=np.int64)
     listed_first = np.empty(num_superpoints + 1 if occluding else 0, dtype=np.int64)
     counts = np.zeros(max_masks + 1, dtype=np.int32)
@@ -186,8 +185,9 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
                 num_listed += 1
             if drawn and _facing(sides[s], planes[s], camera_x, camera_y, camera_z):
                 _draw_triangles(triangles, first_triangle[s], first_triangle[s + 1], s,
-                                corners, m, camera, stamp, b, cell_fx, cell_fy, cell_cx,
-                                cell_cy, cells_x, cells_y, cell_z, cell_owner)
+                                corners, first_corner[s], first_corner[s + 1], m, camera,
+                                cell_fx, cell_fy, cell_cx, cell_cy, cells_x, cells_y, cell_z,
+                                cell_owner)
             for i in range(first_vertex[s], first_vertex[s + 1]):
                 vx, vy, vz = vertices[i, 0], vertices[i, 1], vertices[i, 2]
                 z = m[2, 0] * vx + m[2, 1] * vy + m[2, 2] * vz + m[2, 3]
@@ -265,28 +265,26 @@ def _facing(side: int, plane: np.ndarray, x: float, y: float, z: float) -> bool:
 
 @njit(cache=True, nogil=True)
 def _draw_triangles(triangles: np.ndarray, low: int, high: int, s: int, corners: np.ndarray,
-                    m: np.ndarray, camera: np.ndarray, stamp: np.ndarray, row: int, fx: float,
+                    start: int, stop: int, m: np.ndarray, camera: np.ndarray, fx: float,
                     fy: float, cx: float, cy: float, cells_x: int, cells_y: int,
                     cell_z: np.ndarray, cell_owner: np.ndarray) -> None:  # pragma: no cover
-    """Z-buffer ``triangles`` ``low..high-1`` of superpoint ``s`` (indices into ``corners``,
-    world metres) into the cells: each cell centre a triangle covers takes its depth there
+    """Z-buffer ``triangles`` ``low..high-1`` of superpoint ``s`` (indices into its
+    ``corners`` ``start..stop-1``, world metres) into the cells: each cell centre a triangle covers takes its depth there
     (``cell_z``, metres) and ``s`` (``cell_owner``) where that is nearer than what the cell
-    holds. ``m`` world-to-camera; ``fx .. cy`` the pinhole of the cell grid; ``camera`` holds
-    the cell coordinates and depth (u, v, z) of the vertices whose ``stamp`` is ``row`` (the
-    others are projected here). Triangles with a corner nearer than ``_NEAR`` are skipped."""
+    holds. ``m`` world-to-camera; ``fx .. cy`` the pinhole of the cell grid; ``camera``
+    receives the corners' cell coordinates and depth (u, v, z; the cell coordinates only
+    where the depth is at least ``_NEAR``: triangles with a nearer corner are skipped)."""
+    for i in range(start, stop):
+        vx, vy, vz = corners[i, 0], corners[i, 1], corners[i, 2]
+        z = m[2, 0] * vx + m[2, 1] * vy + m[2, 2] * vz + m[2, 3]
+        camera[i, 2] = z
+        if z >= _NEAR:
+            x = m[0, 0] * vx + m[0, 1] * vy + m[0, 2] * vz + m[0, 3]
+            y = m[1, 0] * vx + m[1, 1] * vy + m[1, 2] * vz + m[1, 3]
+            camera[i, 0] = x * fx / z + cx
+            camera[i, 1] = y * fy / z + cy
     for f in range(low, high):
         a, b, c = triangles[f, 0], triangles[f, 1], triangles[f, 2]
-        for i in (a, b, c):
-            if stamp[i] != row:
-                vx, vy, vz = corners[i, 0], corners[i, 1], corners[i, 2]
-                z = m[2, 0] * vx + m[2, 1] * vy + m[2, 2] * vz + m[2, 3]
-                camera[i, 2] = z
-                if z >= _NEAR:
-                    x = m[0, 0] * vx + m[0, 1] * vy + m[0, 2] * vz + m[0, 3]
-                    y = m[1, 0] * vx + m[1, 1] * vy + m[1, 2] * vz + m[1, 3]
-                    camera[i, 0] = x * fx / z + cx
-                    camera[i, 1] = y * fy / z + cy
-                stamp[i] = row
         za, zb, zc = camera[a, 2], camera[b, 2], camera[c, 2]
         if not (za >= _NEAR and zb >= _NEAR and zc >= _NEAR):
             continue
@@ -432,46 +430,79 @@ def _occluder_sides(centres: np.ndarray, radii: np.ndarray, planes: np.ndarray,
     sides = np.where(rough, 2, 0).astype(np.int8)
     if len(centres) < 2:
         return sides
-    # a pair of spheres within reach is found from the larger one's ball of 2 r + reach
+    # a pair of spheres within reach is found from the larger one's ball of 2 r + reach;
+    # each pair is then looked at from both sides
     found = cKDTree(centres).query_ball_point(centres, 2.0 * radii + reach)
     a = np.repeat(np.arange(len(centres)), [len(f) for f in found])
     b = np.fromiter(itertools.chain.from_iterable(found), dtype=np.int64, count=len(a))
     del found
-    near = (a != b) & (np.linalg.norm(centres[a] - centres[b], axis=1)
-                       <= radii[a] + radii[b] + reach) & ~rough[a]
-    a, b = a[near], b[near]
+    gap = radii[a] + radii[b] + reach
+    near = (a != b) & (np.einsum("ij,ij->i", centres[a] - centres[b], centres[a] - centres[b])
+                       <= gap * gap)
+    a, b = np.concatenate([a[near], b[near]]), np.concatenate([b[near], a[near]])
+    keep = ~rough[a]
+    a, b = a[keep], b[keep]
     parallel = np.abs(np.einsum("ij,ij->i", planes[a, :3], planes[b, :3])) >= _PARALLEL
     signed = np.einsum("ij,ij->i", planes[a, :3], centres[b]) - planes[a, 3]
     offset = np.abs(signed)
-    pair = np.where(rough[b], True, parallel & (offset <= reach)) & (offset > occlusion)
-    a, side = a[pair], np.where(signed[pair] > 0, 1, 2)
-    # bit 1: a neighbour on the positive side, bit 2: one on the negative side
-    bits = np.zeros(len(centres), dtype=np.int64)
-    np.bitwise_or.at(bits, a, side)
-    sides[~rough & (bits == 1)] = 1
-    sides[~rough & (bits == 2)] = -1
-    sides[~rough & (bits == 3)] = 2
+    pair = (rough[b] | (parallel & (offset <= reach))) & (offset > occlusion)
+    a, above = a[pair], signed[pair] > 0
+    positive = np.bincount(a[above], minlength=len(centres)) > 0
+    negative = np.bincount(a[~above], minlength=len(centres)) > 0
+    sides[positive & ~negative] = 1
+    sides[negative & ~positive] = -1
+    sides[positive & negative] = 2
     return sides
 
 
 def _occluder_triangles(vertices: np.ndarray, faces: np.ndarray, superpoints: np.ndarray,
-                        layered: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                        layered: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The faces of the ``layered`` superpoints (bool per superpoint), grouped by the
-    superpoint of a face's first vertex: their corners (K x 3 float64 world metres, the
-    vertices they use), the faces as indices into those (F x 3 int64) and the S+1 offsets
-    of the groups."""
-    owner = superpoints[faces[:, 0]]
+    superpoint of a face's first vertex: the corners of each group (K x 3 float64 world
+    metres, the vertices its faces use, a vertex once per group), their S+1 offsets, the
+    faces as indices into the corners (F x 3 int64) and their S+1 offsets."""
+    owner = superpoints[faces[:, 0]].astype(np.int64)
     chosen = np.flatnonzero(layered[owner])
     owner = owner[chosen]
-    chosen = chosen[np.argsort(owner, kind="stable")]
-    first = np.zeros(len(layered) + 1, dtype=np.int64)
-    np.cumsum(np.bincount(owner, minlength=len(layered)), out=first[1:])
-    corner_faces = faces[chosen]
-    used = np.zeros(len(vertices), dtype=bool)
-    used[corner_faces] = True
-    local = np.cumsum(used, dtype=np.int64) - 1  # the index of each used vertex among them
-    return (np.ascontiguousarray(np.asarray(vertices, np.float64)[used]),
-            local[corner_faces], first)
+    order = np.argsort(owner, kind="stable")
+    chosen, owner = chosen[order], owner[order]
+    first_triangle = np.zeros(len(layered) + 1, dtype=np.int64)
+    np.cumsum(np.bincount(owner, minlength=len(layered)), out=first_triangle[1:])
+    grouped_faces = np.ascontiguousarray(faces[chosen], np.int64)
+    used = np.empty(3 * len(grouped_faces), dtype=np.int64)
+    first_corner = np.empty(len(layered) + 1, dtype=np.int64)
+    local = np.empty((len(grouped_faces), 3), dtype=np.int64)
+    kernel = _compiled.group_corners if _compiled is not None else _group_corners
+    count = kernel(grouped_faces, first_triangle, np.full(len(vertices), -1, dtype=np.int64),
+                   np.empty(len(vertices), dtype=np.int64), used, first_corner, local)
+    return (np.ascontiguousarray(np.asarray(vertices, np.float64)[used[:count]]), first_corner,
+            local, first_triangle)
+
+
+@njit(cache=True, nogil=True)
+def _group_corners(faces: np.ndarray, first_face: np.ndarray, group_of: np.ndarray,
+                   corner_of: np.ndarray, used: np.ndarray, first_corner: np.ndarray,
+                   local: np.ndarray) -> int:  # pragma: no cover - numba
+    """Per group of ``faces`` (F x 3 vertex indices, groups by the S+1 offsets
+    ``first_face``), its vertices in the order they first appear: ``used`` (at least 3 F)
+    gets the vertex of every corner, ``first_corner`` (S+1) the groups' offsets into it,
+    ``local`` (F x 3) the faces as corner indices; returns the number of corners.
+    ``group_of`` (one per vertex, all -1) and ``corner_of`` (one per vertex) are scratch."""
+    count = 0
+    first_corner[0] = 0
+    for g in range(len(first_face) - 1):
+        for f in range(first_face[g], first_face[g + 1]):
+            for k in range(3):
+                v = faces[f, k]
+                if group_of[v] != g:
+                    group_of[v] = g
+                    corner_of[v] = count
+                    used[count] = v
+                    count += 1
+                local[f, k] = corner_of[v]
+        first_corner[g + 1] = count
+    return count
 
 
 def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_superpoints: int,
@@ -497,11 +528,12 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
               else np.zeros((0, 4)))
     drawn = occlusion > 0 and params.occlusion_faces and faces is not None and len(faces) > 0
     corners, triangles = np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
-    first_triangle, sides = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int8)
+    first_corner = first_triangle = np.zeros(0, dtype=np.int64)
+    sides = np.zeros(0, dtype=np.int8)
     if drawn:
         reach = float(params.visibility_tolerance) + 2 * _FLATNESS
         sides = _occluder_sides(centres, radii, planes, occlusion, reach)
-        corners, triangles, first_triangle = _occluder_triangles(
+        corners, first_corner, triangles, first_triangle = _occluder_triangles(
             vertices, np.asarray(faces), superpoints, sides != 0)
     cell = params.occlusion_cell_for(intrinsics.width, drawn)
     least = max(1, params.min_visible_vertices)
@@ -521,11 +553,12 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
         def batch_rows(a: int, b: int, frames: np.ndarray = frames, label: np.ndarray = label,
                        count: np.ndarray = count, visible: np.ndarray = visible,
                        whole: np.ndarray = whole) -> None:
-            kernel(grouped, first, centres, radii, planes, corners, triangles, first_triangle,
-                   sides, depths, table, labels, frame_labels.lut, frame_labels.raw_offsets,
-                   max_masks, world_to_camera, frames, float(params.visibility_tolerance),
-                   occlusion, cell, least, _PARALLEL, intrinsics.fx, intrinsics.fy,
-                   intrinsics.cx, intrinsics.cy, a, b, label, count, visible, whole)
+            kernel(grouped, first, centres, radii, planes, corners, first_corner, triangles,
+                   first_triangle, sides, depths, table, labels, frame_labels.lut,
+                   frame_labels.raw_offsets, max_masks, world_to_camera, frames,
+                   float(params.visibility_tolerance), occlusion, cell, least, _PARALLEL,
+                   intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, a, b, label,
+                   count, visible, whole)
 
         for_chunks(len(frames), batch_rows)
         opened |= ((visible >= least) & (whole == 0)).any(axis=0)
