@@ -46,7 +46,6 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from cdis_toolkit.core.chunks import for_chunks
 from cdis_toolkit.core.completion import touching_superpoints
@@ -426,6 +425,8 @@ def _occluder_sides(centres: np.ndarray, radii: np.ndarray, planes: np.ndarray,
     spheres come within ``reach``, and the other is rough, or near-parallel with its centre
     between ``occlusion`` and ``reach`` from the plane (a picture on a wall, a table top over
     its underside)."""
+    from scipy.spatial import cKDTree  # here: only drawn occlusion needs it (7 MB resident)
+
     rough = np.isnan(planes[:, 3])
     sides = np.where(rough, 2, 0).astype(np.int8)
     if len(centres) < 2:
