@@ -1007,6 +1007,24 @@ static inline double max3(double a, double b, double c) {
     return c > m ? c : m;
 }
 
+/* raster.pixel_span: the first and last pixel centres 0..size-1 between the smallest and
+ * largest of a, b, c. */
+static inline void pixel_span(double a, double b, double c, int64_t size, int64_t *first,
+                              int64_t *last) {
+    int64_t lo = to_int(ceil(min3(a, b, c))), hi = to_int(floor(max3(a, b, c)));
+    *first = lo > 0 ? lo : 0;
+    *last = hi < size - 1 ? hi : size - 1;
+}
+
+/* raster.barycentric: the weights of image point (x, y) in a triangle; inverse is 1 / its
+ * doubled signed area. */
+static inline void barycentric(double ua, double va, double ub, double vb, double uc,
+                               double vc, double inverse, double x, double y, double *w) {
+    w[0] = ((ub - x) * (vc - y) - (vb - y) * (uc - x)) * inverse;
+    w[1] = ((uc - x) * (va - y) - (vc - y) * (ua - x)) * inverse;
+    w[2] = 1.0 - w[0] - w[1];
+}
+
 
 typedef struct {
     const double *vertices, *centres, *radii, *planes, *corners, *world_to_camera;
@@ -1178,14 +1196,9 @@ static void draw_triangles(const int64_t *triangles, int64_t low, int64_t high, 
             continue;
         }
         double ua = pa[0], va = pa[1], ub = pb[0], vb = pb[1], uc = pc[0], vc = pc[1];
-        int64_t u0 = to_int(ceil(min3(ua, ub, uc)));
-        int64_t u1 = to_int(floor(max3(ua, ub, uc)));
-        int64_t v0 = to_int(ceil(min3(va, vb, vc)));
-        int64_t v1 = to_int(floor(max3(va, vb, vc)));
-        u0 = u0 > 0 ? u0 : 0;
-        u1 = u1 < cells_x - 1 ? u1 : cells_x - 1;
-        v0 = v0 > 0 ? v0 : 0;
-        v1 = v1 < cells_y - 1 ? v1 : cells_y - 1;
+        int64_t u0, u1, v0, v1;
+        pixel_span(ua, ub, uc, cells_x, &u0, &u1);
+        pixel_span(va, vb, vc, cells_y, &v0, &v1);
         if (u0 > u1 || v0 > v1) {
             continue;
         }
@@ -1193,16 +1206,14 @@ static void draw_triangles(const int64_t *triangles, int64_t low, int64_t high, 
         if (area == 0.0) {
             continue;
         }
-        double inverse = 1.0 / area;
+        double inverse = 1.0 / area, w[3];
         for (int64_t y = v0; y < v1 + 1; y++) {
             for (int64_t x = u0; x < u1 + 1; x++) {
-                double w0 = ((ub - x) * (vc - y) - (vb - y) * (uc - x)) * inverse;
-                double w1 = ((uc - x) * (va - y) - (vc - y) * (ua - x)) * inverse;
-                double w2 = 1.0 - w0 - w1;
-                if (w0 < -EDGE || w1 < -EDGE || w2 < -EDGE) {
+                barycentric(ua, va, ub, vb, uc, vc, inverse, (double)x, (double)y, w);
+                if (w[0] < -EDGE || w[1] < -EDGE || w[2] < -EDGE) {
                     continue;
                 }
-                double z = 1.0 / (w0 / za + w1 / zb + w2 / zc);
+                double z = 1.0 / (w[0] / za + w[1] / zb + w[2] / zc);
                 int64_t c = y * cells_x + x;
                 if (z < cell_z[c]) {
                     cell_z[c] = z;
@@ -1718,14 +1729,9 @@ static int rasterize(const RasterJob *job, double *u, double *v) {
             continue;
         }
         double ua = u[a], va = v[a], ub = u[b], vb = v[b], uc = u[c], vc = v[c];
-        int64_t u0 = to_int(ceil(min3(ua, ub, uc)));
-        int64_t u1 = to_int(floor(max3(ua, ub, uc)));
-        int64_t v0 = to_int(ceil(min3(va, vb, vc)));
-        int64_t v1 = to_int(floor(max3(va, vb, vc)));
-        u0 = u0 > 0 ? u0 : 0;
-        u1 = u1 < width - 1 ? u1 : width - 1;
-        v0 = v0 > 0 ? v0 : 0;
-        v1 = v1 < job->height - 1 ? v1 : job->height - 1;
+        int64_t u0, u1, v0, v1;
+        pixel_span(ua, ub, uc, width, &u0, &u1);
+        pixel_span(va, vb, vc, job->height, &v0, &v1);
         if (u0 > u1 || v0 > v1) {
             continue;
         }
@@ -1733,12 +1739,11 @@ static int rasterize(const RasterJob *job, double *u, double *v) {
         if (area == 0.0 || fabs(area) < job->min_area) {
             continue;
         }
-        double inverse = 1.0 / area;
+        double inverse = 1.0 / area, w[3];
         for (int64_t y = v0; y < v1 + 1; y++) {
             for (int64_t x = u0; x < u1 + 1; x++) {
-                double w0 = ((ub - x) * (vc - y) - (vb - y) * (uc - x)) * inverse;
-                double w1 = ((uc - x) * (va - y) - (vc - y) * (ua - x)) * inverse;
-                double w2 = 1.0 - w0 - w1;
+                barycentric(ua, va, ub, vb, uc, vc, inverse, (double)x, (double)y, w);
+                double w0 = w[0], w1 = w[1], w2 = w[2];
                 if (w0 < -job->tolerance || w1 < -job->tolerance || w2 < -job->tolerance) {
                     continue;
                 }

@@ -46,6 +46,24 @@ def _project(points: np.ndarray, fx: float, fy: float, cx: float, cy: float,
     return u, v
 
 
+@njit(cache=True, nogil=True)
+def pixel_span(a: float, b: float, c: float, size: int) -> tuple[int, int]:  # pragma: no cover
+    """The first and last of the pixel centres 0..size-1 between the smallest and largest
+    of the image coordinates ``a, b, c`` (empty when first > last)."""
+    return max(0, int(math.ceil(min(a, b, c)))), min(size - 1, int(math.floor(max(a, b, c))))
+
+
+@njit(cache=True, nogil=True)
+def barycentric(ua: float, va: float, ub: float, vb: float, uc: float, vc: float,
+                inverse: float, x: float, y: float
+                ) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """The barycentric weights of image point (x, y) in the triangle of image corners
+    (ua, va), (ub, vb), (uc, vc); ``inverse`` is 1 / its doubled signed area."""
+    w0 = ((ub - x) * (vc - y) - (vb - y) * (uc - x)) * inverse
+    w1 = ((uc - x) * (va - y) - (vc - y) * (ua - x)) * inverse
+    return w0, w1, 1.0 - w0 - w1
+
+
 def rasterize_triangles(points: np.ndarray, faces: np.ndarray, draw: np.ndarray, fx: float,
                         fy: float, cx: float, cy: float, near: float, tolerance: float,
                         min_area: float, depth: np.ndarray, face: np.ndarray,
@@ -94,10 +112,8 @@ def _rasterize_triangles(points: np.ndarray, faces: np.ndarray, draw: np.ndarray
         if not (za >= near and zb >= near and zc >= near):
             continue
         ua, va, ub, vb, uc, vc = u[a], v[a], u[b], v[b], u[c], v[c]
-        u0 = max(0, int(math.ceil(min(ua, ub, uc))))
-        u1 = min(width - 1, int(math.floor(max(ua, ub, uc))))
-        v0 = max(0, int(math.ceil(min(va, vb, vc))))
-        v1 = min(height - 1, int(math.floor(max(va, vb, vc))))
+        u0, u1 = pixel_span(ua, ub, uc, width)
+        v0, v1 = pixel_span(va, vb, vc, height)
         if u0 > u1 or v0 > v1:
             continue
         area = (ub - ua) * (vc - va) - (vb - va) * (uc - ua)
@@ -106,9 +122,7 @@ def _rasterize_triangles(points: np.ndarray, faces: np.ndarray, draw: np.ndarray
         inverse = 1.0 / area
         for y in range(v0, v1 + 1):
             for x in range(u0, u1 + 1):
-                w0 = ((ub - x) * (vc - y) - (vb - y) * (uc - x)) * inverse
-                w1 = ((uc - x) * (va - y) - (vc - y) * (ua - x)) * inverse
-                w2 = 1.0 - w0 - w1
+                w0, w1, w2 = barycentric(ua, va, ub, vb, uc, vc, inverse, x, y)
                 if w0 < -tolerance or w1 < -tolerance or w2 < -tolerance:
                     continue
                 z = 1.0 / (w0 / za + w1 / zb + w2 / zc)

@@ -54,6 +54,7 @@ from cdis_toolkit.core.labels import FrameLabels
 from cdis_toolkit.core.params import CdisParams
 from cdis_toolkit.jit import njit
 from cdis_toolkit.native import extension
+from cdis_toolkit.raster import barycentric, pixel_span
 from cdis_toolkit.scene import Intrinsics
 
 __all__ = ["Associations", "associate_superpoints"]
@@ -289,10 +290,8 @@ def _draw_triangles(triangles: np.ndarray, low: int, high: int, s: int, corners:
             continue
         ua, va, ub, vb = camera[a, 0], camera[a, 1], camera[b, 0], camera[b, 1]
         uc, vc = camera[c, 0], camera[c, 1]
-        u0 = max(0, int(np.ceil(min(ua, ub, uc))))
-        u1 = min(cells_x - 1, int(np.floor(max(ua, ub, uc))))
-        v0 = max(0, int(np.ceil(min(va, vb, vc))))
-        v1 = min(cells_y - 1, int(np.floor(max(va, vb, vc))))
+        u0, u1 = pixel_span(ua, ub, uc, cells_x)
+        v0, v1 = pixel_span(va, vb, vc, cells_y)
         if u0 > u1 or v0 > v1:
             continue
         area = (ub - ua) * (vc - va) - (vb - va) * (uc - ua)
@@ -301,9 +300,7 @@ def _draw_triangles(triangles: np.ndarray, low: int, high: int, s: int, corners:
         inverse = 1.0 / area
         for y in range(v0, v1 + 1):
             for x in range(u0, u1 + 1):
-                w0 = ((ub - x) * (vc - y) - (vb - y) * (uc - x)) * inverse
-                w1 = ((uc - x) * (va - y) - (vc - y) * (ua - x)) * inverse
-                w2 = 1.0 - w0 - w1
+                w0, w1, w2 = barycentric(ua, va, ub, vb, uc, vc, inverse, x, y)
                 if w0 < -_EDGE or w1 < -_EDGE or w2 < -_EDGE:
                     continue
                 z = 1.0 / (w0 / za + w1 / zb + w2 / zc)
