@@ -1180,17 +1180,19 @@ static void draw_triangles(const int64_t *triangles, int64_t low, int64_t high, 
         const double *w = corners + 3 * i;
         double vx = w[0], vy = w[1], vz = w[2];
         double z = m[8] * vx + m[9] * vy + m[10] * vz + m[11];
-        camera[3 * i + 2] = z;
+        double *q = camera + 3 * (i - start);
+        q[2] = z;
         if (z >= NEAR) {
             double x = m[0] * vx + m[1] * vy + m[2] * vz + m[3];
             double y = m[4] * vx + m[5] * vy + m[6] * vz + m[7];
-            camera[3 * i] = x * fx / z + cx;
-            camera[3 * i + 1] = y * fy / z + cy;
+            q[0] = x * fx / z + cx;
+            q[1] = y * fy / z + cy;
         }
     }
     for (int64_t f = low; f < high; f++) {
         const int64_t *t = triangles + 3 * f;
-        const double *pa = camera + 3 * t[0], *pb = camera + 3 * t[1], *pc = camera + 3 * t[2];
+        const double *pa = camera + 3 * (t[0] - start), *pb = camera + 3 * (t[1] - start);
+        const double *pc = camera + 3 * (t[2] - start);
         double za = pa[2], zb = pb[2], zc = pc[2];
         if (!(za >= NEAR && zb >= NEAR && zc >= NEAR)) {
             continue;
@@ -1213,7 +1215,11 @@ static void draw_triangles(const int64_t *triangles, int64_t low, int64_t high, 
                 if (w[0] < -EDGE || w[1] < -EDGE || w[2] < -EDGE) {
                     continue;
                 }
-                double z = 1.0 / (w[0] / za + w[1] / zb + w[2] / zc);
+                double inverse_z = w[0] / za + w[1] / zb + w[2] / zc;
+                if (!(inverse_z > 0.0)) {
+                    continue;
+                }
+                double z = 1.0 / inverse_z;
                 int64_t c = y * cells_x + x;
                 if (z < cell_z[c]) {
                     cell_z[c] = z;
@@ -1508,6 +1514,20 @@ static int output_shape(Py_buffer *const *outputs, Py_ssize_t rows, Py_ssize_t c
     return 1;
 }
 
+/* The most corners of one superpoint (the rows of the drawing's camera scratch), 0 when
+ * nothing is drawn. */
+static int64_t largest_group(const FootprintJob *job, int occluding) {
+    int64_t largest = 0;
+    if (!occluding || job->first_triangle == NULL) {
+        return 0;
+    }
+    for (Py_ssize_t s = 0; s < job->num_superpoints; s++) {
+        int64_t size = job->first_corner[s + 1] - job->first_corner[s];
+        largest = size > largest ? size : largest;
+    }
+    return largest;
+}
+
 static PyObject *footprints(PyObject *self, PyObject *args) {
     PyObject *o_vertices, *o_first_vertex, *o_centres, *o_radii, *o_planes, *o_corners;
     PyObject *o_first_corner, *o_triangles;
@@ -1581,8 +1601,8 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
         ok = fail(&held, "triangles must be Fx3 indices of the Kx3 corners and "
                          "first_triangle empty or the S+1 offsets of its groups");
     } else if (length(first_triangle) != 0 &&
-               (!occluding || length(sides) != num_superpoints ||
-                planes->shape[0] < num_superpoints)) {
+               occluding && (length(sides) != num_superpoints ||
+                             planes->shape[0] < num_superpoints)) {
         ok = fail(&held, "with triangles, sides and planes need one entry per superpoint");
     } else if (length(first_triangle) != 0 &&
                (length(first_corner) != num_superpoints + 1 ||
@@ -1659,7 +1679,7 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
     FootprintScratch scratch;
     int allocated = alloc_scratch(&scratch, num_cells, occluding ? job.num_vertices : 0,
                                   occluding ? num_superpoints : 0, max_masks + 1,
-                                  occluding && job.first_triangle ? corners->shape[0] : 0);
+                                  largest_group(&job, occluding));
     int status = OK;
     if (allocated) {
         Py_BEGIN_ALLOW_THREADS

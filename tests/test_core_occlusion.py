@@ -243,3 +243,25 @@ def test_a_wall_hides_nothing_of_the_picture_on_it_seen_from_the_room() -> None:
 
     assert hides(0, room) and not hides(0, outside)
     assert hides(1, outside) and not hides(1, room)
+
+
+@pytest.mark.parametrize("tilt", [-3.0, 0.0, 2.0, 5.0])
+def test_a_slightly_tilted_picture_far_from_the_wall_centre_still_hides_the_wall(
+        tilt: float) -> None:
+    """The side of a neighbour is taken where the two overlap: a picture hung a few degrees
+    off the wall's plane, 1 m from the centre of a large wall patch, lies in front of the
+    wall from the room (measured at the wall's centre instead, the tilt would turn it)."""
+    wall = _grid(-1.5, 1.5, -1.0, 1.0, WALL_Z, 0.05)
+    picture = _grid(-0.3, 0.3, -0.3, 0.3, 0.0, 0.05)
+    angle = np.radians(tilt)
+    rotation = np.array([[np.cos(angle), 0.0, np.sin(angle)], [0.0, 1.0, 0.0],
+                         [-np.sin(angle), 0.0, np.cos(angle)]])
+    picture = picture @ rotation.T + [1.0, 0.0, WALL_Z - 0.02]
+    vertices = np.concatenate([wall, picture])
+    superpoints = np.repeat(np.arange(2), [len(wall), len(picture)])
+    grouped, first, centres, radii = association._superpoint_spheres(vertices, superpoints, 2)
+    planes = association._superpoint_planes(grouped, first, centres, association._FLATNESS)
+    sides = association._occluder_sides(centres, radii, planes, 0.005, 0.07)
+    room = np.zeros(3)
+    assert association._facing(sides[1], planes[1], *room)  # the picture, from the room
+    assert not association._facing(sides[0], planes[0], *room)  # the wall, from the room

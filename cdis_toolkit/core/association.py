@@ -149,7 +149,10 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
     point_cell = np.empty(kept, dtype=np.int64)
     point_label = np.empty(kept, dtype=np.int64)
     hidden = np.empty(kept, dtype=np.bool_)
-    camera = np.empty((len(corners) if drawn else 0, 3))
+    largest = 0  # the most corners of one superpoint: the rows of ``camera``
+    for s in range(len(first_corner) - 1 if drawn else 0):
+        largest = max(largest, first_corner[s + 1] - first_corner[s])
+    camera = np.empty((largest, 3))
     listed = np.empty(num_superpoints if occluding else 0, dtype=np.int64)
     listed_first = np.empty(num_superpoints + 1 if occluding else 0, dtype=np.int64)
     counts = np.zeros(max_masks + 1, dtype=np.int32)
@@ -195,11 +198,11 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
                     continue
                 x = m[0, 0] * vx + m[0, 1] * vy + m[0, 2] * vz + m[0, 3]
                 u = np.floor(x * fx / z + cx + 0.5)
-                if u < 0 or u >= width:
+                if not u >= 0 or u >= width:  # NaN too
                     continue
                 y = m[1, 0] * vx + m[1, 1] * vy + m[1, 2] * vz + m[1, 3]
                 v = np.floor(y * fy / z + cy + 0.5)
-                if v < 0 or v >= height:
+                if not v >= 0 or v >= height:
                     continue
                 iu, iv = int(u), int(v)
                 d = metres(depths, depth_table, t, iv, iu)
@@ -269,22 +272,23 @@ def _draw_triangles(triangles: np.ndarray, low: int, high: int, s: int, corners:
                     fy: float, cx: float, cy: float, cells_x: int, cells_y: int,
                     cell_z: np.ndarray, cell_owner: np.ndarray) -> None:  # pragma: no cover
     """Z-buffer ``triangles`` ``low..high-1`` of superpoint ``s`` (indices into its
-    ``corners`` ``start..stop-1``, world metres) into the cells: each cell centre a triangle covers takes its depth there
-    (``cell_z``, metres) and ``s`` (``cell_owner``) where that is nearer than what the cell
-    holds. ``m`` world-to-camera; ``fx .. cy`` the pinhole of the cell grid; ``camera``
-    receives the corners' cell coordinates and depth (u, v, z; the cell coordinates only
-    where the depth is at least ``_NEAR``: triangles with a nearer corner are skipped)."""
+    ``corners`` ``start..stop-1``, world metres) into the cells: each cell centre a
+    triangle covers takes its depth there (``cell_z``, metres) and ``s`` (``cell_owner``)
+    where that is nearer than what the cell holds. ``m`` world-to-camera; ``fx .. cy`` the
+    pinhole of the cell grid; ``camera`` (at least stop - start rows) receives the corners'
+    cell coordinates and depth (u, v, z; the cell coordinates only where the depth is at
+    least ``_NEAR``: triangles with a nearer corner are skipped)."""
     for i in range(start, stop):
         vx, vy, vz = corners[i, 0], corners[i, 1], corners[i, 2]
         z = m[2, 0] * vx + m[2, 1] * vy + m[2, 2] * vz + m[2, 3]
-        camera[i, 2] = z
+        camera[i - start, 2] = z
         if z >= _NEAR:
             x = m[0, 0] * vx + m[0, 1] * vy + m[0, 2] * vz + m[0, 3]
             y = m[1, 0] * vx + m[1, 1] * vy + m[1, 2] * vz + m[1, 3]
-            camera[i, 0] = x * fx / z + cx
-            camera[i, 1] = y * fy / z + cy
+            camera[i - start, 0] = x * fx / z + cx
+            camera[i - start, 1] = y * fy / z + cy
     for f in range(low, high):
-        a, b, c = triangles[f, 0], triangles[f, 1], triangles[f, 2]
+        a, b, c = triangles[f, 0] - start, triangles[f, 1] - start, triangles[f, 2] - start
         za, zb, zc = camera[a, 2], camera[b, 2], camera[c, 2]
         if not (za >= _NEAR and zb >= _NEAR and zc >= _NEAR):
             continue
@@ -303,7 +307,10 @@ def _draw_triangles(triangles: np.ndarray, low: int, high: int, s: int, corners:
                 w0, w1, w2 = barycentric(ua, va, ub, vb, uc, vc, inverse, x, y)
                 if w0 < -_EDGE or w1 < -_EDGE or w2 < -_EDGE:
                     continue
-                z = 1.0 / (w0 / za + w1 / zb + w2 / zc)
+                inverse_z = w0 / za + w1 / zb + w2 / zc
+                if not inverse_z > 0.0:
+                    continue
+                z = 1.0 / inverse_z
                 k = y * cells_x + x
                 if z < cell_z[k]:
                     cell_z[k] = z
@@ -419,9 +426,9 @@ def _occluder_sides(centres: np.ndarray, radii: np.ndarray, planes: np.ndarray,
     +1 / -1: a planar superpoint whose neighbours all lie on the positive / negative side
     of its plane (n . X > offset), which hides them only from cameras on the other side (a
     wall hides nothing of the picture on it from inside the room). Neighbours: the bounding
-    spheres come within ``reach``, and the other is rough, or near-parallel with its centre
-    between ``occlusion`` and ``reach`` from the plane (a picture on a wall, a table top over
-    its underside)."""
+    spheres come within ``reach``, and the other is rough, or near-parallel and between
+    ``occlusion`` and ``reach`` from the plane where the two overlap (at the smaller one's
+    centre: a picture on a wall, a table top over its underside)."""
     from scipy.spatial import cKDTree  # here: only drawn occlusion needs it (7 MB resident)
 
     rough = np.isnan(planes[:, 3])
@@ -435,13 +442,21 @@ def _occluder_sides(centres: np.ndarray, radii: np.ndarray, planes: np.ndarray,
     b = np.fromiter(itertools.chain.from_iterable(found), dtype=np.int64, count=len(a))
     del found
     gap = radii[a] + radii[b] + reach
-    near = (a != b) & (np.einsum("ij,ij->i", centres[a] - centres[b], centres[a] - centres[b])
-                       <= gap * gap)
+    apart = centres[a] - centres[b]
+    near = (a != b) & (np.einsum("ij,ij->i", apart, apart) <= gap * gap)
+    del apart
     a, b = np.concatenate([a[near], b[near]]), np.concatenate([b[near], a[near]])
     keep = ~rough[a]
     a, b = a[keep], b[keep]
     parallel = np.abs(np.einsum("ij,ij->i", planes[a, :3], planes[b, :3])) >= _PARALLEL
-    signed = np.einsum("ij,ij->i", planes[a, :3], centres[b]) - planes[a, 3]
+    # where the two overlap: the smaller one's centre (on b's plane when that is a's), so
+    # that a slight tilt between a picture and a large wall patch does not turn the side
+    at = centres[b].copy()
+    larger_b = (radii[b] > radii[a]) & ~rough[b]
+    lift = np.einsum("ij,ij->i", planes[b[larger_b], :3], centres[a[larger_b]]) \
+        - planes[b[larger_b], 3]
+    at[larger_b] = centres[a[larger_b]] - lift[:, None] * planes[b[larger_b], :3]
+    signed = np.einsum("ij,ij->i", planes[a, :3], at) - planes[a, 3]
     offset = np.abs(signed)
     pair = (rough[b] | (parallel & (offset <= reach))) & (offset > occlusion)
     a, above = a[pair], signed[pair] > 0
