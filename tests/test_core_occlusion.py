@@ -265,3 +265,21 @@ def test_a_slightly_tilted_picture_far_from_the_wall_centre_still_hides_the_wall
     room = np.zeros(3)
     assert association._facing(sides[1], planes[1], *room)  # the picture, from the room
     assert not association._facing(sides[0], planes[0], *room)  # the wall, from the room
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_sphere_pairs_are_exactly_the_spheres_within_reach(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    count = 60
+    centres = rng.uniform(-2.0, 2.0, (count, 3))
+    radii = rng.uniform(0.01, 0.3, count)
+    radii[:3] = [1.5, 0.0, 2.5]  # a wall-sized sphere, a point, a larger one still
+    reach = 0.07
+    a, b = association._sphere_pairs(centres, radii, reach)
+    distance = np.linalg.norm(centres[:, None] - centres[None], axis=2)
+    within = distance <= radii[:, None] + radii[None] + reach
+    expected = {(i, j) for i, j in zip(*np.nonzero(np.triu(within, k=1)), strict=True)}
+    assert set(zip(a.tolist(), b.tolist(), strict=True)) == expected
+    assert len(a) == len(expected)  # each pair once
+    empty = association._sphere_pairs(centres[:1], radii[:1], reach)
+    assert len(empty[0]) == len(empty[1]) == 0

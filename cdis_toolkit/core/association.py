@@ -42,10 +42,10 @@ own rows, so the result does not depend on the thread count. Its C twin
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from cdis_toolkit.core.chunks import for_chunks
 from cdis_toolkit.core.completion import touching_superpoints
@@ -429,23 +429,11 @@ def _occluder_sides(centres: np.ndarray, radii: np.ndarray, planes: np.ndarray,
     spheres come within ``reach``, and the other is rough, or near-parallel and between
     ``occlusion`` and ``reach`` from the plane where the two overlap (at the smaller one's
     centre: a picture on a wall, a table top over its underside)."""
-    from scipy.spatial import cKDTree  # here: only drawn occlusion needs it (7 MB resident)
-
     rough = np.isnan(planes[:, 3])
     sides = np.where(rough, 2, 0).astype(np.int8)
-    if len(centres) < 2:
-        return sides
-    # a pair of spheres within reach is found from the larger one's ball of 2 r + reach;
-    # each pair is then looked at from both sides
-    found = cKDTree(centres).query_ball_point(centres, 2.0 * radii + reach)
-    a = np.repeat(np.arange(len(centres)), [len(f) for f in found])
-    b = np.fromiter(itertools.chain.from_iterable(found), dtype=np.int64, count=len(a))
-    del found
-    gap = radii[a] + radii[b] + reach
-    apart = centres[a] - centres[b]
-    near = (a != b) & (np.einsum("ij,ij->i", apart, apart) <= gap * gap)
-    del apart
-    a, b = np.concatenate([a[near], b[near]]), np.concatenate([b[near], a[near]])
+    a, b = _sphere_pairs(centres, radii, reach)
+    # each pair is looked at from both sides
+    a, b = np.concatenate([a, b]), np.concatenate([b, a])
     keep = ~rough[a]
     a, b = a[keep], b[keep]
     parallel = np.abs(np.einsum("ij,ij->i", planes[a, :3], planes[b, :3])) >= _PARALLEL
@@ -466,6 +454,35 @@ def _occluder_sides(centres: np.ndarray, radii: np.ndarray, planes: np.ndarray,
     sides[negative & ~positive] = -1
     sides[positive & negative] = 2
     return sides
+
+
+def _sphere_pairs(centres: np.ndarray, radii: np.ndarray, reach: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs a < b of spheres (``centres`` S x 3, ``radii`` S, metres) that come within
+    ``reach`` of each other (int64 arrays). Candidates share a cell of a grid a typical
+    diameter wide with the box of each sphere grown by reach / 2; the exact test follows."""
+    if len(centres) < 2:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    half = radii + reach / 2
+    size = max(2.0 * float(np.median(half)), 1e-6)
+    low = np.floor((centres - half[:, None]) / size).astype(np.int64)
+    span = np.floor((centres + half[:, None]) / size).astype(np.int64) - low + 1
+    per = np.prod(span, axis=1)
+    owner = np.repeat(np.arange(len(centres)), per)
+    rank = np.arange(len(owner)) - np.repeat(np.cumsum(per) - per, per)
+    sx, sy = span[owner, 0], span[owner, 1]
+    cell = low[owner] + np.stack([rank % sx, (rank // sx) % sy, rank // (sx * sy)], axis=1)
+    cell -= cell.min(axis=0)
+    extent = cell.max(axis=0) + 1
+    key = (cell[:, 0] * extent[1] + cell[:, 1]) * extent[2] + cell[:, 2]
+    _, column = np.unique(key, return_inverse=True)
+    member = sp.csr_matrix((np.ones(len(owner), dtype=np.int32), (owner, column)))
+    share = sp.triu(member @ member.T, k=1).tocoo()
+    a, b = share.row.astype(np.int64), share.col.astype(np.int64)
+    gap = radii[a] + radii[b] + reach
+    apart = centres[a] - centres[b]
+    near = np.einsum("ij,ij->i", apart, apart) <= gap * gap
+    return a[near], b[near]
 
 
 def _occluder_triangles(vertices: np.ndarray, faces: np.ndarray, superpoints: np.ndarray,
