@@ -1092,9 +1092,9 @@ static int alloc_scratch(FootprintScratch *scratch, int64_t num_cells, int64_t k
     scratch->touched = (int64_t *)allocate(masks, sizeof(int64_t));
     scratch->counts = (int32_t *)calloc((size_t)masks, sizeof(int32_t));
     scratch->camera = (double *)allocate(3 * drawn, sizeof(double));
-    return scratch->camera && scratch->block && scratch->cell_z && scratch->cell_owner && scratch->point &&
+    return scratch->block && scratch->cell_z && scratch->cell_owner && scratch->point &&
            scratch->point_cell && scratch->point_label && scratch->hidden && scratch->listed &&
-           scratch->listed_first && scratch->touched && scratch->counts;
+           scratch->listed_first && scratch->touched && scratch->counts && scratch->camera;
 }
 
 /* association._tally: count one footprint vertex for mask ``label`` (0: none), listing

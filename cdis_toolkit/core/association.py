@@ -603,8 +603,10 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
         pieces.append((frame, cols.astype(np.int64), slot.astype(np.int64),
                        share.astype(np.float32)))
     if pieces:
-        frame, superpoint, slot, share_all = (np.concatenate(parts) for parts in zip(*pieces, strict=True))
-        seen_frame, seen_superpoint = (np.concatenate(parts) for parts in zip(*seen_pieces, strict=True))
+        frame, superpoint, slot, share_all = (np.concatenate(parts)
+                                              for parts in zip(*pieces, strict=True))
+        seen_frame, seen_superpoint = (np.concatenate(parts)
+                                       for parts in zip(*seen_pieces, strict=True))
     else:
         frame = superpoint = slot = seen_frame = seen_superpoint = np.zeros(0, dtype=np.int64)
         share_all = np.zeros(0, dtype=np.float32)

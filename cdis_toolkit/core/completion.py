@@ -15,9 +15,9 @@ superpoints around it:
   part of the mesh, has no neighbours and stays unlabelled); without faces (a point cloud,
   or ``completion_faces`` off), they touch when vertices of both fall in one cell of a grid
   of ``completion_cell`` metres (two grids, offset by half a cell), and the number of
-  shared cells weighs it (:func:`touching_superpoints`). Distance cannot tell an object's hidden bottom from the
-  floor it stands on (both lie in one plane) nor a panel's back from the wall behind it;
-  the mesh's edges can, wherever the two are separate surfaces;
+  shared cells weighs it (:func:`touching_superpoints`). Distance cannot tell an object's
+  hidden bottom from the floor it stands on (both lie in one plane) nor a panel's back from
+  the wall behind it; the mesh's edges can, wherever the two are separate surfaces;
 - *vote*: over its touching neighbours, each labelled one votes for its instance, each seen
   unlabelled one (a wall, the floor) for "no instance"; unseen unlabelled ones abstain. The
   superpoint takes the instance with the most weight when that is at least half of all
