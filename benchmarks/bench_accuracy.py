@@ -43,6 +43,9 @@ CONFIGURATIONS: dict[str, tuple[str, list[str]]] = {
     "no-occlusion": ("paper, mesh occlusion off", ["--param", "occlusion_tolerance=0"]),
     "no-faces": ("paper, completion by distance", ["--param", "completion_faces=false"]),
     "no-drawn": ("paper, occluders by their vertices", ["--param", "occlusion_faces=false"]),
+    "no-frame-continuation": ("paper, hidden whole by count, no per-frame continuation",
+                              ["--param", "hidden_whole_share=0",
+                               "--param", "frame_continuation=false"]),
     "no-consistent": ("paper, merged stage-3 sets unfiltered",
                       ["--param", "consistent_consolidation=false"]),
 }

@@ -1037,7 +1037,7 @@ typedef struct {
     const int32_t *lut;
     Py_ssize_t num_superpoints, num_vertices, height, width;
     int64_t max_masks, cell, least;
-    double tolerance, occlusion, parallel, fx, fy, cx, cy;
+    double whole_share, tolerance, occlusion, parallel, fx, fy, cx, cy;
     int32_t *best_label, *best_count, *visible;
     int8_t *whole;
 } FootprintJob;
@@ -1399,7 +1399,9 @@ static int footprint_frames(const FootprintJob *job, Py_ssize_t first, Py_ssize_
                     cell_z[c], job->planes, m, occlusion, job->parallel);
                 unhidden += !hidden[k];
             }
-            int behind = unhidden < job->least && job->least <= high - low;
+            int behind = (unhidden < job->least
+                          || (double)unhidden < job->whole_share * (double)(high - low))
+                         && job->least <= high - low;
             job->whole[b * S + s] = (int8_t)behind;
             for (int64_t k = low; k < high; k++) {
                 if (hidden[k] && !behind) {
@@ -1537,12 +1539,13 @@ static PyObject *footprints(PyObject *self, PyObject *args) {
     FootprintJob job;
     Held held = {.count = 0, .function = "footprints"};
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOLOOddLLdddddLLOOOO:footprints", &o_vertices,
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOLOOddLLddddddLLOOOO:footprints", &o_vertices,
                           &o_first_vertex, &o_centres, &o_radii, &o_planes, &o_corners,
                           &o_first_corner, &o_triangles,
                           &o_first_triangle, &o_sides, &o_depths,
                           &o_table, &o_labels, &o_lut, &o_raw, &max_masks, &o_w2c, &o_frames,
-                          &job.tolerance, &job.occlusion, &cell, &least, &job.parallel,
+                          &job.tolerance, &job.occlusion, &cell, &least, &job.whole_share,
+                          &job.parallel,
                           &job.fx, &job.fy, &job.cx, &job.cy, &first, &last, &o_label,
                           &o_count, &o_visible, &o_whole)) {
         return NULL;
@@ -1968,7 +1971,8 @@ static PyMethodDef methods[] = {
      "footprints(vertices, first_vertex, centres, radii, planes, corners, first_corner, "
      "triangles, first_triangle, sides, depths, depth_table, labels, lut, "
      "raw_offsets, max_masks, world_to_camera, frames, tolerance, occlusion, cell, least, "
-     "parallel, fx, fy, cx, cy, first, last, best_label, best_count, visible, whole): "
+     "whole_share, parallel, fx, fy, cx, cy, first, last, best_label, best_count, visible, "
+     "whole): "
      "cdis_toolkit.core.association._footprints."},
     {"rasterize_triangles", rasterize_triangles, METH_VARARGS,
      "rasterize_triangles(points, faces, draw, fx, fy, cx, cy, near, tolerance, min_area, "

@@ -354,7 +354,8 @@ def _random_triangles(rng: np.random.Generator, first: np.ndarray, grouped: np.n
 
 def _run_footprints(kernel, args: dict, frames: np.ndarray, tolerance: float,
                     occlusion: float, cell: int, least: int, ranges,
-                    table: np.ndarray | None = None) -> list[np.ndarray]:
+                    table: np.ndarray | None = None,
+                    whole_share: float = 0.0) -> list[np.ndarray]:
     """best_label, best_count, visible, whole (filled with -7 where nothing is written)."""
     shape = (len(frames), len(args["first"]) - 1)
     out = [np.full(shape, -7, dtype=np.int32) for _ in range(3)]
@@ -370,7 +371,8 @@ def _run_footprints(kernel, args: dict, frames: np.ndarray, tolerance: float,
         kernel(args["grouped"], args["first"], args["centres"], args["radii"], planes,
                corners, first_corner, triangles, first_triangle, sides, args["depths"], NO_TABLE if table is None else table, args["labels"], args["lut"],
                args["raw_offsets"], args["max_masks"], args["world_to_camera"], frames,
-               tolerance, occlusion, cell, least, association._PARALLEL, args["fx"], args["fy"],
+               tolerance, occlusion, cell, least, whole_share, association._PARALLEL,
+               args["fx"], args["fy"],
                args["cx"], args["cy"], first, last, *out)
     return out
 
@@ -388,26 +390,30 @@ def _run_footprints(kernel, args: dict, frames: np.ndarray, tolerance: float,
 ])
 @pytest.mark.parametrize("nan_planes", [False, True])
 @pytest.mark.parametrize("drawn", [False, True])
+@pytest.mark.parametrize("whole_share", [0.0, 0.6])
 def test_footprints_equal_numba(frames: int, height: int, width: int, superpoints: int,
                                 cell: int, occlusion: float, tolerance: float, least: int,
-                                dtype: type, nan_planes: bool, drawn: bool) -> None:
+                                dtype: type, nan_planes: bool, drawn: bool,
+                                whole_share: float) -> None:
     rng = np.random.default_rng(frames * 1000 + width + superpoints + nan_planes)
     args = _footprint_args(rng, frames, height, width, superpoints, nan_planes, dtype)
     if drawn:
         args.update(_random_triangles(rng, args["first"], args["grouped"]))
     batch = np.array([t for t in (2, 0, 1, 3, 4) if t < frames], dtype=np.int64)
     ranges = ((0, len(batch) // 2), (len(batch) // 2, len(batch)))  # as for_chunks makes them
-    results = [_run_footprints(kernel, args, batch, tolerance, occlusion, cell, least, ranges)
+    results = [_run_footprints(kernel, args, batch, tolerance, occlusion, cell, least, ranges,
+                               whole_share=whole_share)
                for kernel in (association._footprints, kernels.footprints)]
     for a, b in zip(*results, strict=True):
         _same(a, b)
     # uint16 raw depths with a scale (both kernels) give what their metres give
     raw, metres = _as_raw(args["depths"])
     as_metres = _run_footprints(kernels.footprints, {**args, "depths": metres}, batch,
-                                tolerance, occlusion, cell, least, ranges)
+                                tolerance, occlusion, cell, least, ranges,
+                                whole_share=whole_share)
     for kernel in (association._footprints, kernels.footprints):
         from_raw = _run_footprints(kernel, {**args, "depths": raw}, batch, tolerance, occlusion,
-                                   cell, least, ranges, depth_table(1000.0))
+                                   cell, least, ranges, depth_table(1000.0), whole_share)
         for a, b in zip(as_metres, from_raw, strict=True):
             _same(a, b)
     if height and superpoints and frames:
@@ -422,6 +428,14 @@ def test_footprints_equal_numba(frames: int, height: int, width: int, superpoint
             none = _run_footprints(kernels.footprints, dict(args, sides=0 * args["sides"]),
                                    batch, tolerance, occlusion, cell, least, ranges)
             assert (visible != none[2]).any()
+        if whole_share > 0 and occlusion > 0:
+            # a share of the depth-tested vertices: more superpoints are hidden whole, and
+            # each keeps all of them
+            by_count = _run_footprints(kernels.footprints, args, batch, tolerance, occlusion,
+                                       cell, least, ranges)
+            assert ((whole == -7) == (by_count[3] == -7)).all()
+            assert (whole[by_count[3] == 1] == 1).all()
+            assert (visible >= by_count[2]).all()
 
 
 def test_footprints_occlusion_hides_and_ties_go_to_the_lower_mask() -> None:
@@ -452,7 +466,8 @@ def test_footprints_occlusion_hides_and_ties_go_to_the_lower_mask() -> None:
                    np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int8), depths, NO_TABLE,
                    labels, lut,
                    raw_offsets,
-                   2, np.eye(4)[None], frames, 10.0, occlusion, 4, 1, association._PARALLEL,
+                   2, np.eye(4)[None], frames, 10.0, occlusion, 4, 1, 0.0,
+                   association._PARALLEL,
                    40.0, 40.0, 4.0, 4.0, 0, 1, *out)
             results.append(out)
     for a, b in zip(results[0], results[1], strict=True):

@@ -112,14 +112,16 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
                 depth_table: np.ndarray, labels: np.ndarray, lut: np.ndarray,
                 raw_offsets: np.ndarray, max_masks: int, world_to_camera: np.ndarray,
                 frames: np.ndarray, tolerance: float, occlusion: float, cell: int, least: int,
-                parallel: float, fx: float, fy: float, cx: float, cy: float, first: int,
+                whole_share: float, parallel: float, fx: float, fy: float, cx: float,
+                cy: float, first: int,
                 last: int, best_label: np.ndarray, best_count: np.ndarray,
                 visible: np.ndarray, whole: np.ndarray) -> None:  # pragma: no cover
     """Rows ``first..last-1`` (of ``frames``) of the four batch x S outputs.
 
     ``visible`` (int32): the footprint's size, the vertices that pass the depth test and
     (with ``occlusion`` > 0) that no other superpoint hides (:func:`_hidden`), or all of
-    them where fewer than ``least`` would be left; ``whole`` (int8) is 1 there. The nearest
+    them where fewer than ``least``, or fewer than ``whole_share`` of them, would be left;
+    ``whole`` (int8) is 1 there. The nearest
     superpoint of a cell is the one whose ``triangles`` (F x 3 indices into ``corners``,
     K x 3 world metres; both grouped by superpoint: ``first_triangle`` and ``first_corner``
     S+1 offsets) the cell's centre sees first
@@ -244,7 +246,8 @@ def _footprints(vertices: np.ndarray, first_vertex: np.ndarray, centres: np.ndar
                 unhidden += not hidden[k]
             # a superpoint hidden (almost) whole keeps all its vertices: its own back faces
             # behind a thin front (a table top's underside) are better evidence than none
-            behind = unhidden < least <= high - low
+            behind = (unhidden < least or unhidden < whole_share * (high - low)) \
+                and least <= high - low
             whole[b, s] = behind
             for k in range(low, high):
                 if hidden[k] and not behind:
@@ -586,14 +589,15 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
             kernel(grouped, first, centres, radii, planes, corners, first_corner, triangles,
                    first_triangle, sides, depths, table, labels, frame_labels.lut,
                    frame_labels.raw_offsets, max_masks, world_to_camera, frames,
-                   float(params.visibility_tolerance), occlusion, cell, least, _PARALLEL,
-                   intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, a, b, label,
+                   float(params.visibility_tolerance), occlusion, cell, least,
+                   float(params.hidden_whole_share), _PARALLEL, intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, a, b, label,
                    count, visible, whole)
 
         for_chunks(len(frames), batch_rows)
         opened |= ((visible >= least) & (whole == 0)).any(axis=0)
         seen_rows, seen_cols = np.nonzero(visible >= least)
-        seen_pieces.append((frames[seen_rows], seen_cols.astype(np.int64)))
+        seen_pieces.append((frames[seen_rows], seen_cols.astype(np.int64),
+                            whole[seen_rows, seen_cols] != 0))
         rows, cols = np.nonzero((visible >= least) & (label > 0))
         share = count[rows, cols] / visible[rows, cols]  # visible >= least >= 1 there
         won = share >= params.association_share
@@ -601,28 +605,92 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
         frame = frames[rows]
         slot = frame_labels.offsets[frame] + label[rows, cols]
         pieces.append((frame, cols.astype(np.int64), slot.astype(np.int64),
-                       share.astype(np.float32)))
+                       share.astype(np.float32), whole[rows, cols] != 0))
     if pieces:
-        frame, superpoint, slot, share_all = (np.concatenate(parts)
-                                              for parts in zip(*pieces, strict=True))
-        seen_frame, seen_superpoint = (np.concatenate(parts)
-                                       for parts in zip(*seen_pieces, strict=True))
+        frame, superpoint, slot, share_all, hidden_whole = (
+            np.concatenate(parts) for parts in zip(*pieces, strict=True))
+        seen_frame, seen_superpoint, seen_whole = (np.concatenate(parts)
+                                                   for parts in zip(*seen_pieces, strict=True))
     else:
         frame = superpoint = slot = seen_frame = seen_superpoint = np.zeros(0, dtype=np.int64)
         share_all = np.zeros(0, dtype=np.float32)
+        hidden_whole = seen_whole = np.zeros(0, dtype=bool)
     continued = None
     if occlusion > 0 and len(superpoint):
+        # associated only while hidden whole (before either continuation rule drops any)
         behind = np.zeros(num_superpoints, dtype=bool)
         behind[superpoint] = True
         behind &= ~opened
+        keep = np.ones(len(superpoint), dtype=bool)
+        if params.frame_continuation and hidden_whole.any():
+            keep &= ~_continued_in_frame(vertices, superpoints, centres, planes, frame,
+                                         superpoint, hidden_whole, seen_frame[~seen_whole],
+                                         seen_superpoint[~seen_whole], frames_total,
+                                         params.completion_cell)
         if behind.any():
             continued = _continuations(vertices, superpoints, centres, planes, opened,
                                        behind, params.completion_cell)
-            keep = ~continued[superpoint]
-            frame, superpoint, slot, share_all = (frame[keep], superpoint[keep], slot[keep],
-                                                  share_all[keep])
+            keep &= ~continued[superpoint]
+        frame, superpoint, slot, share_all = (frame[keep], superpoint[keep], slot[keep],
+                                              share_all[keep])
     return Associations(frame, superpoint, slot, share_all, seen_frame, seen_superpoint,
                         continued)
+
+
+def _coplanar_contacts(vertices: np.ndarray, superpoints: np.ndarray, centres: np.ndarray,
+                       planes: np.ndarray, among: np.ndarray, cell: float
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs (a, b), a of ``among`` (bool per superpoint), where a continues b's surface:
+    the two touch (contacts as in completion, ``cell`` m), are planar, near-parallel, and
+    a's centre lies within ``_COPLANAR`` of b's plane (``centres`` S x 3, ``planes`` S x 4
+    world metres, see :func:`_superpoint_planes`)."""
+    contacts = touching_superpoints(vertices, superpoints, len(among), cell,
+                                    among=among).tocoo()
+    a, b = contacts.row, contacts.col
+    pick = among[a] & ~np.isnan(planes[a, 3]) & ~np.isnan(planes[b, 3])
+    a, b = a[pick], b[pick]
+    parallel = np.abs(np.einsum("ij,ij->i", planes[a, :3], planes[b, :3])) >= _PARALLEL
+    offset = np.abs(np.einsum("ij,ij->i", planes[b, :3], centres[a]) - planes[b, 3])
+    coplanar = parallel & (offset <= _COPLANAR)
+    return a[coplanar].astype(np.int64), b[coplanar].astype(np.int64)
+
+
+def _continued_in_frame(vertices: np.ndarray, superpoints: np.ndarray, centres: np.ndarray,
+                        planes: np.ndarray, frame: np.ndarray, superpoint: np.ndarray,
+                        hidden_whole: np.ndarray, own_frame: np.ndarray,
+                        own_superpoint: np.ndarray, num_frames: int, cell: float
+                        ) -> np.ndarray:
+    """Bool per association (``frame``, ``superpoint``): made while hidden whole
+    (``hidden_whole``) by a superpoint that continues, in that frame, a surface seen there
+    in its own right (``own_frame``, ``own_superpoint``: seen, not hidden whole): coplanar
+    with a touching one seen so, or with one marked so (a flood fill within the frame). The
+    wall patch behind a poster reads the poster's mask while the wall around it is in view;
+    a table top's underside continues no surface seen in its own right."""
+    num = len(centres)
+    candidate = np.zeros(num, dtype=bool)
+    candidate[superpoint[hidden_whole]] = True
+    a, b = _coplanar_contacts(vertices, superpoints, centres, planes, candidate, cell)
+    dropped = np.zeros(len(frame), dtype=bool)
+    if len(a) == 0:
+        return dropped
+    continues = sp.csr_matrix((np.ones(len(a), np.int32), (b, a)), shape=(num, num))
+    chosen = np.flatnonzero(hidden_whole)
+
+    def frames_by_superpoint(rows: np.ndarray, cols: np.ndarray) -> sp.csr_matrix:
+        return sp.csr_matrix((np.ones(len(rows), np.int32), (rows, cols)),
+                             shape=(num_frames, num))
+
+    own = frames_by_superpoint(own_frame, own_superpoint)
+    whole = frames_by_superpoint(frame[chosen], superpoint[chosen])
+    marked = sp.csr_matrix((num_frames, num), dtype=np.int32)
+    while True:
+        reached = whole.multiply((own + marked) @ continues).tocsr()
+        reached.data[:] = 1
+        if (reached != marked).nnz == 0:
+            break
+        marked = reached
+    dropped[chosen] = np.asarray(marked[frame[chosen], superpoint[chosen]]).ravel() > 0
+    return dropped
 
 
 def _continuations(vertices: np.ndarray, superpoints: np.ndarray, centres: np.ndarray,
@@ -635,14 +703,7 @@ def _continuations(vertices: np.ndarray, superpoints: np.ndarray, centres: np.nd
     surface (the top is 2.5 cm above it). ``centres`` S x 3 and ``planes`` S x 4 (see
     :func:`_superpoint_planes`) world metres; contacts as in completion (``cell`` m)."""
     num = len(opened)
-    contacts = touching_superpoints(vertices, superpoints, num, cell, among=behind).tocoo()
-    a, b = contacts.row, contacts.col
-    pick = behind[a] & ~np.isnan(planes[a, 3]) & ~np.isnan(planes[b, 3])
-    a, b = a[pick], b[pick]
-    parallel = np.abs(np.einsum("ij,ij->i", planes[a, :3], planes[b, :3])) >= _PARALLEL
-    offset = np.abs(np.einsum("ij,ij->i", planes[b, :3], centres[a]) - planes[b, 3])
-    coplanar = parallel & (offset <= _COPLANAR)
-    a, b = a[coplanar], b[coplanar]
+    a, b = _coplanar_contacts(vertices, superpoints, centres, planes, behind, cell)
     marked = np.zeros(num, dtype=bool)
     while True:
         grown = marked.copy()

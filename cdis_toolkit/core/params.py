@@ -81,6 +81,15 @@ class CdisParams:
     nearest vertex of a cell stands for its surface (see core/association.py)."""
     min_visible_vertices: int = 5
     """A superpoint is associated in a frame only with at least this many visible vertices."""
+    hidden_whole_share: float = 0.25
+    """Mesh occlusion: a superpoint is *hidden whole* in a frame when fewer than
+    ``min_visible_vertices``, or fewer than this share of its depth-tested vertices, are left
+    unhidden; it then keeps them all, and the continuation rules weigh it (0 =
+    ``min_visible_vertices`` alone; not in the paper, see core/association.py)."""
+    frame_continuation: bool = True
+    """Mesh occlusion: a superpoint hidden whole in a frame that continues a surface seen in
+    its own right in that frame (the wall behind a poster, beside the wall around it) is
+    associated with nothing there (see core/association.py)."""
     association_share: float = 0.5
     """A_t(s) needs the winning mask to cover at least this share of the visible footprint."""
     min_supporting_frames: int = 1
@@ -133,7 +142,7 @@ class CdisParams:
             if getattr(self, name) < 0:
                 raise InputError(f"parameter {name} must not be negative, not {getattr(self, name)}")
         for name in ("tau_iou2d", "tau_iou3d", "tau_iomin3d", "tau_co", "association_share",
-                     "min_association_ratio", "split_vote_share",
+                     "min_association_ratio", "split_vote_share", "hidden_whole_share",
                      "border_max_share", "border_margin"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
