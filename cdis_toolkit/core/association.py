@@ -576,7 +576,7 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
     table = kernel_table(depths, depth_scale)
     opened = np.zeros(num_superpoints, dtype=bool)  # seen with a footprint of its own
     pieces: list[tuple[np.ndarray, ...]] = []
-    seen_pieces: list[tuple[np.ndarray, np.ndarray]] = []
+    seen_pieces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     for start in range(0, frames_total, batch):
         frames = np.arange(start, min(frames_total, start + batch), dtype=np.int64)
         label, count, visible = (np.zeros((len(frames), num_superpoints), dtype=np.int32)
