@@ -46,6 +46,8 @@ CONFIGURATIONS: dict[str, tuple[str, list[str]]] = {
     "no-frame-continuation": ("paper, hidden whole by count, no per-frame continuation",
                               ["--param", "hidden_whole_share=0",
                                "--param", "frame_continuation=false"]),
+    "no-vote-consistency": ("paper, final vote by plain counts",
+                            ["--param", "vote_consistency=0"]),
     "no-consistent": ("paper, merged stage-3 sets unfiltered",
                       ["--param", "consistent_consolidation=false"]),
 }

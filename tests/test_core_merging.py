@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from cdis_toolkit.core.consolidation import consolidate, vote
+from cdis_toolkit.core.consolidation import consolidate, vote, vote_strength
 from cdis_toolkit.core.merging import (
     consistent_counts,
     join_pairs,
     merge_tracks,
+    opportunities,
     superpoint_sets,
 )
 
@@ -226,3 +227,42 @@ def test_consistent_stage_3_equals_the_rule_applied_to_every_instance_every_roun
         assert (got.counts != summed).nnz == 0
         merged += got.merges > 0
     assert merged > 30  # the cases exercise merges, not only splits
+
+
+def _vote_by_strength(counts: sp.csr_matrix, presence: sp.csr_matrix, seen: np.ndarray,
+                      power: float) -> np.ndarray:
+    """The final vote of instances ``counts`` with their ``presence``, every superpoint seen
+    in the frames ``seen`` lists, through :func:`vote_strength`."""
+    seen_frame = np.repeat(seen, NUM_SUPERPOINTS).astype(np.int64)
+    seen_superpoint = np.tile(np.arange(NUM_SUPERPOINTS), len(seen)).astype(np.int64)
+    counts = counts.tocsr()
+    counts.sort_indices()
+    chances = opportunities(counts, presence, seen_frame, seen_superpoint)
+    strength = vote_strength(counts, chances, power)
+    winner, votes = vote(counts, np.arange(counts.shape[0]), counts.shape[0], 1, strength)
+    np.testing.assert_array_equal(votes[winner >= 0],
+                                  counts.toarray()[winner[winner >= 0],
+                                                   np.flatnonzero(winner >= 0)])
+    return winner
+
+
+def test_the_vote_weighs_how_consistently_an_instance_claims_a_superpoint() -> None:
+    # A wall (instance 0) has a mask in all 40 frames and claims the picture's superpoint 0
+    # in 12 of them (masks that joined the picture to it); the picture (instance 1) has a
+    # mask in 10 frames and claims it in each. Plain counts give it to the wall, the
+    # strength 12 x (12/40)^0.5 = 6.6 against 10 x 1 to the picture. Superpoint 1: an
+    # object claimed in 36 of its 40 frames against a fragment's 3 of 3: the object keeps it.
+    wall_frames, picture_frames = list(range(40)), list(range(0, 40, 4))
+    counts = sp.csr_matrix(np.array([[12, 36] + [0] * (NUM_SUPERPOINTS - 2),
+                                     [10, 3] + [0] * (NUM_SUPERPOINTS - 2)], dtype=np.int64))
+    presence = sp.csr_matrix((np.ones(50, dtype=np.int64),
+                              ([0] * 40 + [1] * 10, wall_frames + picture_frames)),
+                             shape=(2, 40))
+    seen = np.arange(40)
+    assert _vote_by_strength(counts, presence, seen, 0.0)[:2].tolist() == [0, 0]
+    assert _vote_by_strength(counts, presence, seen, 0.5)[:2].tolist() == [1, 0]
+    # counts alike: the strength decides as the counts do where the chances are alike
+    alike = sp.csr_matrix(np.array([[5, 2] + [0] * (NUM_SUPERPOINTS - 2),
+                                    [3, 4] + [0] * (NUM_SUPERPOINTS - 2)], dtype=np.int64))
+    both = sp.csr_matrix(np.ones((2, 40), dtype=np.int64))
+    assert _vote_by_strength(alike, both, seen, 0.5)[:2].tolist() == [0, 1]

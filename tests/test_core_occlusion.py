@@ -283,3 +283,52 @@ def test_sphere_pairs_are_exactly_the_spheres_within_reach(seed: int) -> None:
     assert len(a) == len(expected)  # each pair once
     empty = association._sphere_pairs(centres[:1], radii[:1], reach)
     assert len(empty[0]) == len(empty[1]) == 0
+
+
+def test_a_patch_hidden_whole_beside_the_wall_seen_in_that_frame_is_dropped_there() -> None:
+    """The per-frame continuation: superpoints in a row on a wall at z = 2 m, 0 (x 0..0.2 m),
+    1 (0.2..0.4), 2 (0.4..0.6), and 3, a parallel panel 2.5 cm in front of the wall beside
+    2. In frame 0, 2 is seen in its own right while 0, 1 and 3 are hidden whole: 1 continues
+    2 and 0 continues 1 (the flood fill), so both lose that frame's association; 3 is not
+    coplanar and keeps it. In frame 1 nothing is seen in its own right: 0 keeps it."""
+    patches = [_grid(x, x + 0.18, 0.0, 0.18, WALL_Z, 0.03) for x in (0.0, 0.2, 0.4)]
+    panel = _grid(0.6, 0.78, 0.0, 0.18, WALL_Z - 0.025, 0.03)
+    vertices = np.concatenate(patches + [panel])
+    superpoints = np.repeat(np.arange(4), [len(p) for p in patches + [panel]]).astype(np.int64)
+    grouped, first, centres, _ = association._superpoint_spheres(vertices, superpoints, 4)
+    planes = association._superpoint_planes(grouped, first, centres, association._FLATNESS)
+    frame = np.array([0, 0, 0, 0, 1], dtype=np.int64)
+    superpoint = np.array([0, 1, 2, 3, 0], dtype=np.int64)
+    hidden_whole = np.array([True, True, False, True, True])
+    dropped = association._continued_in_frame(
+        vertices, superpoints, centres, planes, frame, superpoint, hidden_whole,
+        np.array([0], dtype=np.int64), np.array([2], dtype=np.int64), 2, 0.05)
+    assert dropped.tolist() == [True, True, False, False, False]
+
+
+def _patch_with_an_edge(scene: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Superpoint 1 of :func:`_scene` cut to the wall behind the picture and two columns
+    beside its right edge (x <= 0.35 m): most of it hidden, a few vertices in view."""
+    picture_count = int(np.count_nonzero(scene["superpoints"] == 0))
+    wall = scene["vertices"][picture_count:]
+    superpoints = scene["superpoints"].copy()
+    patch = superpoints[picture_count:] == 1
+    superpoints[picture_count:][patch & (wall[:, 0] > 0.35)] = 2
+    return {**scene, "superpoints": superpoints}
+
+
+def test_a_patch_mostly_hidden_counts_as_hidden_whole_by_share() -> None:
+    """``hidden_whole_share``: a wall patch with only a strip beside the picture in view
+    is hidden whole when that strip is below the share of its depth-tested vertices; it then
+    continues the wall seen around it, so the picture's frame gives it no association."""
+    scene = _patch_with_an_edge(_scene())
+    by_count = _associate(scene, dataclasses.replace(PARAMS, hidden_whole_share=0.0))
+    by_share = _associate(scene, dataclasses.replace(PARAMS, hidden_whole_share=0.25))
+    # by count the strip (beside the picture: the wall's mask) wins the patch
+    assert _mask_of(by_count, 1, scene, PARAMS) == 2
+    hit = np.flatnonzero(by_count.superpoint == 1)[0]
+    assert by_count.share[hit] == pytest.approx(1.0)
+    # by share the patch is hidden whole, continues the wall seen around it, and is dropped
+    assert _mask_of(by_share, 1, scene, PARAMS) == 0
+    assert 1 in by_share.seen_superpoint.tolist()
+    assert by_share.continued is not None and bool(by_share.continued[1])

@@ -36,7 +36,7 @@ from cdis_toolkit.core.merging import (
     superpoint_sets,
 )
 
-__all__ = ["Consolidated", "consolidate", "honour_splits", "vote"]
+__all__ = ["Consolidated", "consolidate", "honour_splits", "vote", "vote_strength"]
 
 
 @dataclass(frozen=True)
@@ -245,7 +245,8 @@ def honour_splits(instance_counts: sp.csr_matrix, removed: sp.csr_matrix,
 
 
 def vote(track_counts: sp.csr_matrix, instance_of_track: np.ndarray, num_instances: int,
-         min_support: int) -> tuple[np.ndarray, np.ndarray]:
+         min_support: int, strength: sp.csr_matrix | None = None
+         ) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 7: the instance of every superpoint (int64, -1 = none) and its vote count.
 
     ``track_counts`` (tracks x superpoints): frames in which each track was associated with
@@ -255,7 +256,9 @@ def vote(track_counts: sp.csr_matrix, instance_of_track: np.ndarray, num_instanc
     instance's set (the set decides the merges and splits; the majority decides the label,
     so a sub-part that the segmenter split off in a few frames stays with its object).
     Instances with fewer than ``min_support`` associations do not vote; ties go to the
-    lower instance index.
+    lower instance index. With ``strength`` (instances x superpoints, float; see
+    :func:`vote_strength`), the eligible instance of the largest strength wins instead of
+    the one of the largest count; the vote count returned is still its count.
     """
     counts = (indicator(instance_of_track, num_instances) @ track_counts).tocoo()
     num_superpoints = counts.shape[1]
@@ -263,11 +266,12 @@ def vote(track_counts: sp.csr_matrix, instance_of_track: np.ndarray, num_instanc
     rows = counts.row[eligible].astype(np.int64)
     cols = counts.col[eligible].astype(np.int64)
     data = counts.data[eligible].astype(np.int64)
+    key = data if strength is None else np.asarray(strength.tocsr()[rows, cols]).ravel()
     winner = np.full(num_superpoints, -1, dtype=np.int64)
     votes = np.zeros(num_superpoints, dtype=np.int64)
     if len(rows) == 0:
         return winner, votes
-    order = np.lexsort((rows, -data, cols))
+    order = np.lexsort((rows, -key, cols))
     cols_sorted = cols[order]
     first = np.ones(len(order), dtype=bool)
     first[1:] = cols_sorted[1:] != cols_sorted[:-1]
@@ -275,3 +279,18 @@ def vote(track_counts: sp.csr_matrix, instance_of_track: np.ndarray, num_instanc
     winner[cols[chosen]] = rows[chosen]
     votes[cols[chosen]] = data[chosen]
     return winner, votes
+
+
+def vote_strength(counts: sp.csr_matrix, chances: np.ndarray, power: float) -> sp.csr_matrix:
+    """C[u, s] x (C[u, s] / chances)^``power`` for every stored entry of ``counts``
+    (instances x superpoints, CSR with sorted indices), where ``chances`` (one per stored
+    entry) are the frames in which u has a mask and s is seen
+    (:func:`~cdis_toolkit.core.merging.opportunities`): float64 CSR of the same pattern.
+    An instance that claims a superpoint whenever it has the chance (a picture's own masks)
+    outweighs one that claims it in a few of its many frames (the wall, through the masks
+    that joined the picture to it), unless it claimed it far less often. ``power`` 0 = the
+    plain count."""
+    data = counts.data.astype(np.float64)
+    if power != 0:
+        data = data * (data / np.maximum(chances, 1)) ** power
+    return sp.csr_matrix((data, counts.indices, counts.indptr), shape=counts.shape)

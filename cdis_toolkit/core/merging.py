@@ -40,8 +40,8 @@ from scipy.sparse.csgraph import connected_components
 from cdis_toolkit.jit import njit
 from cdis_toolkit.native import extension
 
-__all__ = ["Merged", "consistent_counts", "join_pairs", "merge_tracks", "superpoint_sets",
-           "track_matrices"]
+__all__ = ["Merged", "consistent_counts", "join_pairs", "merge_tracks", "opportunities",
+           "superpoint_sets", "track_matrices"]
 
 _compiled = extension("_kernels")  # the C twins (cdis_toolkit/_kernels.c), or None
 
@@ -96,6 +96,25 @@ def _opportunities(c_indptr: np.ndarray, c_indices: np.ndarray, p_indptr: np.nda
     return out
 
 
+def opportunities(counts: sp.csr_matrix, presence: sp.csr_matrix, seen_frame: np.ndarray,
+                  seen_superpoint: np.ndarray) -> np.ndarray:
+    """int64 per stored entry (u, s) of ``counts`` (CSR with sorted indices): the frames
+    where u has a mask (``presence``, rows x frames) and s is seen (``seen_frame``,
+    ``seen_superpoint`` sorted by frame)."""
+    presence = presence.tocsr()
+    presence.sort_indices()
+    num_frames = presence.shape[1]
+    seen_indptr = np.searchsorted(seen_frame, np.arange(num_frames + 1)).astype(np.int64)
+    csr = (counts.indptr.astype(np.int64), counts.indices.astype(np.int64),
+           presence.indptr.astype(np.int64), presence.indices.astype(np.int64),
+           seen_indptr, seen_superpoint.astype(np.int64))
+    if _compiled is not None:
+        chances = np.empty(len(csr[1]), dtype=np.int64)
+        _compiled.opportunities(*csr, counts.shape[1], chances)
+        return chances
+    return np.asarray(_opportunities(*csr, counts.shape[1]), dtype=np.int64)
+
+
 def consistent_counts(counts: sp.csr_matrix, presence: sp.csr_matrix, seen_frame: np.ndarray,
                       seen_superpoint: np.ndarray, min_ratio: float) -> sp.csr_matrix:
     """Drop the associations of a track with a superpoint that it rarely claims.
@@ -111,18 +130,7 @@ def consistent_counts(counts: sp.csr_matrix, presence: sp.csr_matrix, seen_frame
     counts.sort_indices()
     if min_ratio <= 0 or counts.nnz == 0:
         return counts
-    presence = presence.tocsr()
-    presence.sort_indices()
-    num_frames = presence.shape[1]
-    seen_indptr = np.searchsorted(seen_frame, np.arange(num_frames + 1)).astype(np.int64)
-    csr = (counts.indptr.astype(np.int64), counts.indices.astype(np.int64),
-           presence.indptr.astype(np.int64), presence.indices.astype(np.int64),
-           seen_indptr, seen_superpoint.astype(np.int64))
-    if _compiled is not None:
-        chances = np.empty(len(csr[1]), dtype=np.int64)
-        _compiled.opportunities(*csr, counts.shape[1], chances)
-    else:
-        chances = _opportunities(*csr, counts.shape[1])
+    chances = opportunities(counts, presence, seen_frame, seen_superpoint)
     kept = counts.copy()
     kept.data = np.where(kept.data >= min_ratio * chances, kept.data, 0).astype(np.int64)
     kept.eliminate_zeros()

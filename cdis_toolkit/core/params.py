@@ -114,6 +114,10 @@ class CdisParams:
     """Final vote: a stage-3 split takes a superpoint from the larger instance when another
     instance claimed it in at least this share of the frames that see it (0 = the vote
     ignores splits; see docs/method.md)."""
+    vote_consistency: float = 0.5
+    """Final vote: an instance's associations with a superpoint count as C x (C / chances)^this,
+    where chances are the frames in which the instance has a mask and the superpoint is seen
+    (0 = the plain count of Eq. 7; not in the paper, see docs/method.md)."""
     min_instance_vertices: int = 100
     """Instances with fewer vertices are dropped from the output."""
     scoring: str = "support"
@@ -147,6 +151,9 @@ class CdisParams:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise InputError(f"parameter {name} must lie in [0, 1], not {value}")
+        if not self.vote_consistency >= 0:
+            raise InputError("parameter vote_consistency must not be negative (0 = off), not "
+                             f"{self.vote_consistency}")
         if self.occlusion_tolerance < 0:
             raise InputError("parameter occlusion_tolerance must not be negative metres (0 = "
                              f"off), not {self.occlusion_tolerance}")
@@ -235,6 +242,7 @@ PRESETS: dict[str, CdisParams] = {
         min_track_frames=3,
         min_association_ratio=0.0,
         split_vote_share=0.0,
+        vote_consistency=0.0,
         consistent_consolidation=False,
         completion=False,
     ),

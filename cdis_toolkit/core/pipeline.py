@@ -25,13 +25,20 @@ from cdis_toolkit.core.completion import (
     complete_unseen,
     touching_superpoints,
 )
-from cdis_toolkit.core.consolidation import Consolidated, consolidate, honour_splits, vote
+from cdis_toolkit.core.consolidation import (
+    Consolidated,
+    consolidate,
+    honour_splits,
+    vote,
+    vote_strength,
+)
 from cdis_toolkit.core.depth import checked_depth_scale
 from cdis_toolkit.core.labels import FrameLabels, index_labels
 from cdis_toolkit.core.merging import (
     consistent_counts,
     indicator,
     merge_tracks,
+    opportunities,
     track_matrices,
 )
 from cdis_toolkit.core.params import CdisParams
@@ -222,8 +229,14 @@ def _instances(evidence: _Evidence, identity: np.ndarray, result: Consolidated,
     if result.removed is not None and params.split_vote_share > 0:
         seen_frames = np.bincount(evidence.seen_superpoint, minlength=len(sizes))
         claims = honour_splits(claims, result.removed, seen_frames, params.split_vote_share)
+    strength = None
+    if params.vote_consistency > 0:
+        claims.sort_indices()
+        chances = opportunities(claims, result.presence, evidence.seen_frame,
+                                evidence.seen_superpoint)
+        strength = vote_strength(claims, chances, params.vote_consistency)
     winner, votes = vote(claims, np.arange(num_candidates, dtype=np.int64), num_candidates,
-                         params.min_supporting_frames)
+                         params.min_supporting_frames, strength)
     chosen = winner >= 0
     instance_sizes = np.bincount(winner[chosen], weights=sizes[chosen], minlength=num_candidates)
     keep = instance_sizes >= max(1, params.min_instance_vertices)
