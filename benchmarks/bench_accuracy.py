@@ -43,6 +43,8 @@ CONFIGURATIONS: dict[str, tuple[str, list[str]]] = {
     "no-occlusion": ("paper, mesh occlusion off", ["--param", "occlusion_tolerance=0"]),
     "no-faces": ("paper, completion by distance", ["--param", "completion_faces=false"]),
     "no-drawn": ("paper, occluders by their vertices", ["--param", "occlusion_faces=false"]),
+    "no-oriented": ("paper, hidden-whole surfaces keep the front mask facing the camera too",
+                    ["--param", "hidden_whole_oriented=false"]),
     "no-frame-continuation": ("paper, hidden whole by count, no per-frame continuation",
                               ["--param", "hidden_whole_share=0",
                                "--param", "frame_continuation=false"]),

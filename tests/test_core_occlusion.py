@@ -287,23 +287,25 @@ def test_sphere_pairs_are_exactly_the_spheres_within_reach(seed: int) -> None:
 
 def test_a_patch_hidden_whole_beside_the_wall_seen_in_that_frame_is_dropped_there() -> None:
     """The per-frame continuation: superpoints in a row on a wall at z = 2 m, 0 (x 0..0.2 m),
-    1 (0.2..0.4), 2 (0.4..0.6), and 3, a parallel panel 2.5 cm in front of the wall beside
-    2. In frame 0, 2 is seen in its own right while 0, 1 and 3 are hidden whole: 1 continues
-    2 and 0 continues 1 (the flood fill), so both lose that frame's association; 3 is not
-    coplanar and keeps it. In frame 1 nothing is seen in its own right: 0 keeps it."""
-    patches = [_grid(x, x + 0.18, 0.0, 0.18, WALL_Z, 0.03) for x in (0.0, 0.2, 0.4)]
-    panel = _grid(0.6, 0.78, 0.0, 0.18, WALL_Z - 0.025, 0.03)
-    vertices = np.concatenate(patches + [panel])
-    superpoints = np.repeat(np.arange(4), [len(p) for p in patches + [panel]]).astype(np.int64)
-    grouped, first, centres, _ = association._superpoint_spheres(vertices, superpoints, 4)
+    1 (0.2..0.4), 2 (0.4..0.6), 4 (0.6..0.8), and 3, a parallel panel 2.5 cm in front of the
+    wall beside 2. In frame 0, 4 is seen in its own right while 0..3 are hidden whole: 2
+    continues 4, 1 continues 2 and 0 continues 1 (the flood fill); 3 is not coplanar. In
+    frame 1 only 0 and 1 are seen, both hidden whole: nothing continues a surface seen
+    there in its own right."""
+    xs = (0.0, 0.2, 0.4, 0.6)
+    patches = [_grid(x, x + 0.18, 0.0, 0.18, WALL_Z, 0.03) for x in xs]
+    panel = _grid(0.4, 0.58, 0.2, 0.38, WALL_Z - 0.025, 0.03)
+    pieces = patches[:3] + [panel, patches[3]]
+    vertices = np.concatenate(pieces)
+    superpoints = np.repeat(np.arange(5), [len(p) for p in pieces]).astype(np.int64)
+    grouped, first, centres, _ = association._superpoint_spheres(vertices, superpoints, 5)
     planes = association._superpoint_planes(grouped, first, centres, association._FLATNESS)
-    frame = np.array([0, 0, 0, 0, 1], dtype=np.int64)
-    superpoint = np.array([0, 1, 2, 3, 0], dtype=np.int64)
-    hidden_whole = np.array([True, True, False, True, True])
-    dropped = association._continued_in_frame(
-        vertices, superpoints, centres, planes, frame, superpoint, hidden_whole,
-        np.array([0], dtype=np.int64), np.array([2], dtype=np.int64), 2, 0.05)
-    assert dropped.tolist() == [True, True, False, False, False]
+    seen_frame = np.array([0, 0, 0, 0, 0, 1, 1], dtype=np.int64)
+    seen_superpoint = np.array([0, 1, 2, 3, 4, 0, 1], dtype=np.int64)
+    seen_whole = np.array([True, True, True, True, False, True, True])
+    marked = association._continued_in_frame(vertices, superpoints, centres, planes,
+                                             seen_frame, seen_superpoint, seen_whole, 2, 0.05)
+    assert marked.toarray().tolist() == [[1, 1, 1, 0, 0], [0, 0, 0, 0, 0]]
 
 
 def _patch_with_an_edge(scene: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -332,3 +334,45 @@ def test_a_patch_mostly_hidden_counts_as_hidden_whole_by_share() -> None:
     assert _mask_of(by_share, 1, scene, PARAMS) == 0
     assert 1 in by_share.seen_superpoint.tolist()
     assert by_share.continued is not None and bool(by_share.continued[1])
+
+
+def _island_scene(facing_camera: bool) -> dict[str, np.ndarray]:
+    """A meshed picture (superpoint 0) and a meshed wall patch wholly behind it (1, |x|,
+    |y| <= 0.2 m, no wall around it), the patch's faces wound to face the camera (a wall
+    behind a poster) or away from it (the underside of a thin top)."""
+    scene = _scene()
+    picture, picture_faces = _grid_mesh(-0.3, 0.3, -0.3, 0.3, PICTURE_Z, 0.03)
+    patch, patch_faces = _grid_mesh(-0.2, 0.2, -0.2, 0.2, WALL_Z, 0.03)
+    if facing_camera:  # the grid's winding faces +z, away from the camera at the origin
+        patch_faces = patch_faces[:, ::-1]
+    picture_faces = picture_faces[:, ::-1]  # the picture faces the room
+    return {**scene, "vertices": np.concatenate([picture, patch]),
+            "superpoints": np.repeat([0, 1], [len(picture), len(patch)]).astype(np.int64),
+            "faces": np.concatenate([picture_faces, patch_faces + len(picture)])}
+
+
+def test_a_surface_hidden_whole_keeps_the_mask_in_front_only_when_seen_from_behind() -> None:
+    """``hidden_whole_oriented``: a patch hidden whole that faces the camera is another
+    surface behind the picture and gets no mask; seen from behind (its faces turned away),
+    it is the back of what is in front and keeps the picture's mask, as without faces or
+    with the rule off."""
+    facing = _island_scene(facing_camera=True)
+    away = _island_scene(facing_camera=False)
+    assert _mask_of(_associate(facing, PARAMS), 1, facing, PARAMS) == 0
+    assert 1 in _associate(facing, PARAMS).seen_superpoint.tolist()
+    assert _mask_of(_associate(away, PARAMS), 1, away, PARAMS) == 1
+    off = dataclasses.replace(PARAMS, hidden_whole_oriented=False)
+    assert _mask_of(_associate(facing, off), 1, facing, off) == 1
+    assert _mask_of(_associate({**facing, "faces": None}, PARAMS), 1, facing, PARAMS) == 1
+    # the picture itself is not hidden and keeps its mask either way
+    assert _mask_of(_associate(facing, PARAMS), 0, facing, PARAMS) == 1
+
+
+def test_oriented_normals_need_faces_that_agree() -> None:
+    points, faces = _grid_mesh(0.0, 0.3, 0.0, 0.3, WALL_Z, 0.03)
+    half = len(faces) // 2
+    mixed = np.concatenate([faces[:half], faces[half:, ::-1]])  # two halves, opposite sides
+    superpoints = np.zeros(len(points), dtype=np.int64)
+    normal = association._oriented_normals(points, faces, superpoints, 2)
+    np.testing.assert_allclose(normal, [[0.0, 0.0, 1.0], [0.0, 0.0, 0.0]], atol=1e-12)
+    assert not association._oriented_normals(points, mixed, superpoints, 1).any()

@@ -73,6 +73,9 @@ _NEAR = 0.01
 """Metres: occluding triangles with a corner nearer to the camera plane are not drawn."""
 _EDGE = 1e-9
 """A cell centre is inside a triangle when each barycentric weight is at least -this."""
+_ORIENTED = 0.5
+"""A superpoint has a side when its faces' summed normal is at least this share of their area
+(see :func:`_oriented_normals`)."""
 _FLATNESS = 0.01
 """A superpoint whose vertices lie within this RMS distance (m) of their plane hides other
 superpoints only behind that plane (see :func:`_hidden`)."""
@@ -623,10 +626,13 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
         behind &= ~opened
         keep = np.ones(len(superpoint), dtype=bool)
         if params.frame_continuation and hidden_whole.any():
-            keep &= ~_continued_in_frame(vertices, superpoints, centres, planes, frame,
-                                         superpoint, hidden_whole, seen_frame[~seen_whole],
-                                         seen_superpoint[~seen_whole], frames_total,
+            marked = _continued_in_frame(vertices, superpoints, centres, planes, seen_frame,
+                                         seen_superpoint, seen_whole, frames_total,
                                          params.completion_cell)
+            keep &= ~(hidden_whole & (np.asarray(marked[frame, superpoint]).ravel() > 0))
+        if params.hidden_whole_oriented and faces is not None and len(faces):
+            keep &= ~_facing_while_hidden(vertices, np.asarray(faces), superpoints, centres,
+                                          poses, frame, superpoint, hidden_whole)
         if behind.any():
             continued = _continuations(vertices, superpoints, centres, planes, opened,
                                        behind, params.completion_cell)
@@ -635,6 +641,41 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
                                               share_all[keep])
     return Associations(frame, superpoint, slot, share_all, seen_frame, seen_superpoint,
                         continued)
+
+
+def _oriented_normals(vertices: np.ndarray, faces: np.ndarray, superpoints: np.ndarray,
+                      num_superpoints: int) -> np.ndarray:
+    """S x 3 float64: the unit sum of the face normals (by the faces' winding; a face
+    belongs to the superpoint of its first vertex) of every superpoint whose faces agree on
+    a side (the sum at least ``_ORIENTED`` of their total area), zeros for the others."""
+    points = np.asarray(vertices, np.float64)
+    normal = np.cross(points[faces[:, 1]] - points[faces[:, 0]],
+                      points[faces[:, 2]] - points[faces[:, 0]])
+    owner = superpoints[faces[:, 0]]
+    total = np.stack([np.bincount(owner, weights=normal[:, k], minlength=num_superpoints)
+                      for k in range(3)], axis=1)
+    area = np.bincount(owner, weights=np.linalg.norm(normal, axis=1), minlength=num_superpoints)
+    length = np.linalg.norm(total, axis=1)
+    oriented = (length > 0) & (length >= _ORIENTED * area)
+    result = np.zeros((num_superpoints, 3))
+    result[oriented] = total[oriented] / length[oriented, None]
+    return result
+
+
+def _facing_while_hidden(vertices: np.ndarray, faces: np.ndarray, superpoints: np.ndarray,
+                         centres: np.ndarray, poses: np.ndarray, frame: np.ndarray,
+                         superpoint: np.ndarray, hidden_whole: np.ndarray) -> np.ndarray:
+    """Bool per association (``frame``, ``superpoint``): made while hidden whole by a
+    superpoint that faces the camera (its oriented normal, :func:`_oriented_normals`, points
+    to the camera centre of ``poses``, camera-to-world). A surface seen from behind (the
+    underside of a table top, the back of a box) has its own object in front of it; one
+    facing the camera is another surface behind the occluder (the wall behind a poster)."""
+    normals = _oriented_normals(vertices, faces, superpoints, len(centres))
+    chosen = np.flatnonzero(hidden_whole)
+    toward = poses[frame[chosen], :3, 3] - centres[superpoint[chosen]]
+    facing = np.zeros(len(frame), dtype=bool)
+    facing[chosen] = np.einsum("ij,ij->i", normals[superpoint[chosen]], toward) > 0
+    return facing
 
 
 def _coplanar_contacts(vertices: np.ndarray, superpoints: np.ndarray, centres: np.ndarray,
@@ -656,41 +697,37 @@ def _coplanar_contacts(vertices: np.ndarray, superpoints: np.ndarray, centres: n
 
 
 def _continued_in_frame(vertices: np.ndarray, superpoints: np.ndarray, centres: np.ndarray,
-                        planes: np.ndarray, frame: np.ndarray, superpoint: np.ndarray,
-                        hidden_whole: np.ndarray, own_frame: np.ndarray,
-                        own_superpoint: np.ndarray, num_frames: int, cell: float
-                        ) -> np.ndarray:
-    """Bool per association (``frame``, ``superpoint``): made while hidden whole
-    (``hidden_whole``) by a superpoint that continues, in that frame, a surface seen there
-    in its own right (``own_frame``, ``own_superpoint``: seen, not hidden whole): coplanar
-    with a touching one seen so, or with one marked so (a flood fill within the frame). The
-    wall patch behind a poster reads the poster's mask while the wall around it is in view;
-    a table top's underside continues no surface seen in its own right."""
+                        planes: np.ndarray, seen_frame: np.ndarray, seen_superpoint: np.ndarray,
+                        seen_whole: np.ndarray, num_frames: int, cell: float
+                        ) -> sp.csr_matrix:
+    """Frames x superpoints, 1 where a superpoint seen hidden whole (``seen_whole``, one
+    flag per (``seen_frame``, ``seen_superpoint``)) continues, in that frame, a surface
+    seen there in its own right: coplanar with a touching superpoint seen so
+    (:func:`_coplanar_contacts`), or with one marked so (a flood fill within the frame,
+    through the superpoints hidden whole there). The wall patch behind a poster reads the
+    poster's mask while the wall around it is in view; a table top's underside continues
+    no surface seen in its own right."""
     num = len(centres)
     candidate = np.zeros(num, dtype=bool)
-    candidate[superpoint[hidden_whole]] = True
+    candidate[seen_superpoint[seen_whole]] = True
     a, b = _coplanar_contacts(vertices, superpoints, centres, planes, candidate, cell)
-    dropped = np.zeros(len(frame), dtype=bool)
-    if len(a) == 0:
-        return dropped
-    continues = sp.csr_matrix((np.ones(len(a), np.int32), (b, a)), shape=(num, num))
-    chosen = np.flatnonzero(hidden_whole)
 
-    def frames_by_superpoint(rows: np.ndarray, cols: np.ndarray) -> sp.csr_matrix:
-        return sp.csr_matrix((np.ones(len(rows), np.int32), (rows, cols)),
+    def frames_by_superpoint(pick: np.ndarray) -> sp.csr_matrix:
+        return sp.csr_matrix((np.ones(int(pick.sum()), np.int32),
+                              (seen_frame[pick], seen_superpoint[pick])),
                              shape=(num_frames, num))
 
-    own = frames_by_superpoint(own_frame, own_superpoint)
-    whole = frames_by_superpoint(frame[chosen], superpoint[chosen])
     marked = sp.csr_matrix((num_frames, num), dtype=np.int32)
+    if len(a) == 0:
+        return marked
+    continues = sp.csr_matrix((np.ones(len(a), np.int32), (b, a)), shape=(num, num))
+    own, whole = frames_by_superpoint(~seen_whole), frames_by_superpoint(seen_whole)
     while True:
         reached = whole.multiply((own + marked) @ continues).tocsr()
         reached.data[:] = 1
         if (reached != marked).nnz == 0:
-            break
+            return marked
         marked = reached
-    dropped[chosen] = np.asarray(marked[frame[chosen], superpoint[chosen]]).ravel() > 0
-    return dropped
 
 
 def _continuations(vertices: np.ndarray, superpoints: np.ndarray, centres: np.ndarray,

@@ -86,6 +86,11 @@ class CdisParams:
     ``min_visible_vertices``, or fewer than this share of its depth-tested vertices, are left
     unhidden; it then keeps them all, and the continuation rules weigh it (0 =
     ``min_visible_vertices`` alone; not in the paper, see core/association.py)."""
+    hidden_whole_oriented: bool = True
+    """Mesh occlusion, with the mesh's faces: a superpoint hidden whole in a frame that faces
+    the camera (by its faces' winding; another surface behind the occluder, such as the wall
+    behind a poster) is associated with nothing there; one seen from behind (the underside
+    of a table top) keeps the mask in front of it (see core/association.py)."""
     frame_continuation: bool = True
     """Mesh occlusion: a superpoint hidden whole in a frame that continues a surface seen in
     its own right in that frame (the wall behind a poster, beside the wall around it) is
