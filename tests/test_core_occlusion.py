@@ -303,8 +303,10 @@ def test_a_patch_hidden_whole_beside_the_wall_seen_in_that_frame_is_dropped_ther
     seen_frame = np.array([0, 0, 0, 0, 0, 1, 1], dtype=np.int64)
     seen_superpoint = np.array([0, 1, 2, 3, 4, 0, 1], dtype=np.int64)
     seen_whole = np.array([True, True, True, True, False, True, True])
-    marked = association._continued_in_frame(vertices, superpoints, centres, planes,
-                                             seen_frame, seen_superpoint, seen_whole, 2, 0.05)
+    a, b = association._coplanar_contacts(vertices, superpoints, centres, planes,
+                                          np.ones(5, dtype=bool), 0.05)
+    marked = association._continued_in_frame(a, b, (seen_frame, seen_superpoint, seen_whole),
+                                             2, 5)
     assert marked.toarray().tolist() == [[1, 1, 1, 0, 0], [0, 0, 0, 0, 0]]
 
 

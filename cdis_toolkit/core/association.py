@@ -619,42 +619,69 @@ def associate_superpoints(vertices: np.ndarray, superpoints: np.ndarray, num_sup
         share_all = np.zeros(0, dtype=np.float32)
         hidden_whole = seen_whole = np.zeros(0, dtype=bool)
     continued = None
-    if occlusion > 0 and len(superpoint):
-        # associated only while hidden whole (before either continuation rule drops any)
-        behind = np.zeros(num_superpoints, dtype=bool)
-        behind[superpoint] = True
-        behind &= ~opened
-        keep = np.ones(len(superpoint), dtype=bool)
-        if params.frame_continuation and hidden_whole.any():
-            marked = _continued_in_frame(vertices, superpoints, centres, planes, seen_frame,
-                                         seen_superpoint, seen_whole, frames_total,
-                                         params.completion_cell)
-            keep &= ~(hidden_whole & (np.asarray(marked[frame, superpoint]).ravel() > 0))
-        if params.hidden_whole_oriented and faces is not None and len(faces):
-            keep &= ~_facing_while_hidden(vertices, np.asarray(faces), superpoints, centres,
-                                          poses, frame, superpoint, hidden_whole)
-        if behind.any():
-            continued = _continuations(vertices, superpoints, centres, planes, opened,
-                                       behind, params.completion_cell)
-            keep &= ~continued[superpoint]
+    if occlusion > 0 and hidden_whole.any():
+        keep, continued = _hidden_whole_rules(
+            vertices, superpoints, centres, planes, faces, poses, params, opened,
+            (frame, superpoint, hidden_whole), (seen_frame, seen_superpoint, seen_whole))
         frame, superpoint, slot, share_all = (frame[keep], superpoint[keep], slot[keep],
                                               share_all[keep])
     return Associations(frame, superpoint, slot, share_all, seen_frame, seen_superpoint,
                         continued)
 
 
+def _hidden_whole_rules(vertices: np.ndarray, superpoints: np.ndarray, centres: np.ndarray,
+                        planes: np.ndarray, faces: np.ndarray | None, poses: np.ndarray,
+                        params: CdisParams, opened: np.ndarray,
+                        associated: tuple[np.ndarray, np.ndarray, np.ndarray],
+                        seen: tuple[np.ndarray, np.ndarray, np.ndarray]
+                        ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Which associations (``associated``: frame, superpoint, made while hidden whole)
+    survive the rules on superpoints hidden whole, and the superpoints the continuation
+    rule marks (bool per superpoint, or None where none was associated only while hidden
+    whole). ``seen``: frame, superpoint and hidden-whole flag of every footprint seen;
+    ``opened``: bool per superpoint, seen somewhere with a footprint of its own."""
+    frame, superpoint, hidden_whole = associated
+    num = len(centres)
+    behind = np.zeros(num, dtype=bool)  # associated only while hidden whole
+    behind[superpoint] = True
+    behind &= ~opened
+    candidate = np.zeros(num, dtype=bool)  # seen hidden whole somewhere
+    candidate[seen[1][seen[2]]] = True
+    a, b = _coplanar_contacts(vertices, superpoints, centres, planes, candidate,
+                              params.completion_cell)
+    keep = np.ones(len(superpoint), dtype=bool)
+    if params.frame_continuation:
+        marked = _continued_in_frame(a, b, seen, len(poses), num)
+        keep &= ~(hidden_whole & (np.asarray(marked[frame, superpoint]).ravel() > 0))
+    if params.hidden_whole_oriented and faces is not None and len(faces):
+        keep &= ~_facing_while_hidden(vertices, np.asarray(faces), superpoints, centres,
+                                      poses, frame, superpoint, hidden_whole)
+    continued = None
+    if behind.any():
+        continued = _continuations(a, b, opened, behind)
+        keep &= ~continued[superpoint]
+    return keep, continued
+
+
 def _oriented_normals(vertices: np.ndarray, faces: np.ndarray, superpoints: np.ndarray,
-                      num_superpoints: int) -> np.ndarray:
+                      num_superpoints: int, among: np.ndarray | None = None) -> np.ndarray:
     """S x 3 float64: the unit sum of the face normals (by the faces' winding; a face
     belongs to the superpoint of its first vertex) of every superpoint whose faces agree on
-    a side (the sum at least ``_ORIENTED`` of their total area), zeros for the others."""
+    a side (the sum at least ``_ORIENTED`` of their total area), zeros for the others and
+    for those not in ``among`` (bool per superpoint; None = all)."""
     points = np.asarray(vertices, np.float64)
-    normal = np.cross(points[faces[:, 1]] - points[faces[:, 0]],
-                      points[faces[:, 2]] - points[faces[:, 0]])
     owner = superpoints[faces[:, 0]]
+    if among is not None:
+        chosen = among[owner]
+        faces, owner = faces[chosen], owner[chosen]
+    first, second, third = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
+    u, v = second - first, third - first
+    normal = np.stack([u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1], u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
+                       u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]], axis=1)
     total = np.stack([np.bincount(owner, weights=normal[:, k], minlength=num_superpoints)
                       for k in range(3)], axis=1)
-    area = np.bincount(owner, weights=np.linalg.norm(normal, axis=1), minlength=num_superpoints)
+    area = np.bincount(owner, weights=np.sqrt(np.einsum("ij,ij->i", normal, normal)),
+                       minlength=num_superpoints)
     length = np.linalg.norm(total, axis=1)
     oriented = (length > 0) & (length >= _ORIENTED * area)
     result = np.zeros((num_superpoints, 3))
@@ -670,8 +697,10 @@ def _facing_while_hidden(vertices: np.ndarray, faces: np.ndarray, superpoints: n
     to the camera centre of ``poses``, camera-to-world). A surface seen from behind (the
     underside of a table top, the back of a box) has its own object in front of it; one
     facing the camera is another surface behind the occluder (the wall behind a poster)."""
-    normals = _oriented_normals(vertices, faces, superpoints, len(centres))
     chosen = np.flatnonzero(hidden_whole)
+    among = np.zeros(len(centres), dtype=bool)
+    among[superpoint[chosen]] = True
+    normals = _oriented_normals(vertices, faces, superpoints, len(centres), among)
     toward = poses[frame[chosen], :3, 3] - centres[superpoint[chosen]]
     facing = np.zeros(len(frame), dtype=bool)
     facing[chosen] = np.einsum("ij,ij->i", normals[superpoint[chosen]], toward) > 0
@@ -696,31 +725,28 @@ def _coplanar_contacts(vertices: np.ndarray, superpoints: np.ndarray, centres: n
     return a[coplanar].astype(np.int64), b[coplanar].astype(np.int64)
 
 
-def _continued_in_frame(vertices: np.ndarray, superpoints: np.ndarray, centres: np.ndarray,
-                        planes: np.ndarray, seen_frame: np.ndarray, seen_superpoint: np.ndarray,
-                        seen_whole: np.ndarray, num_frames: int, cell: float
-                        ) -> sp.csr_matrix:
-    """Frames x superpoints, 1 where a superpoint seen hidden whole (``seen_whole``, one
-    flag per (``seen_frame``, ``seen_superpoint``)) continues, in that frame, a surface
-    seen there in its own right: coplanar with a touching superpoint seen so
-    (:func:`_coplanar_contacts`), or with one marked so (a flood fill within the frame,
-    through the superpoints hidden whole there). The wall patch behind a poster reads the
-    poster's mask while the wall around it is in view; a table top's underside continues
-    no surface seen in its own right."""
-    num = len(centres)
-    candidate = np.zeros(num, dtype=bool)
-    candidate[seen_superpoint[seen_whole]] = True
-    a, b = _coplanar_contacts(vertices, superpoints, centres, planes, candidate, cell)
+def _continued_in_frame(a: np.ndarray, b: np.ndarray,
+                        seen: tuple[np.ndarray, np.ndarray, np.ndarray], num_frames: int,
+                        num_superpoints: int) -> sp.csr_matrix:
+    """Frames x superpoints, 1 where a superpoint seen hidden whole (``seen``: frame,
+    superpoint and hidden-whole flag of every footprint seen) continues, in that frame, a
+    surface seen there in its own right: a continues b for the pairs (``a``, ``b``) of
+    :func:`_coplanar_contacts`, and b is seen so or already marked (a flood fill within the
+    frame, through the superpoints hidden whole there). The wall patch behind a poster
+    reads the poster's mask while the wall around it is in view; a table top's underside
+    continues no surface seen in its own right."""
+    seen_frame, seen_superpoint, seen_whole = seen
 
     def frames_by_superpoint(pick: np.ndarray) -> sp.csr_matrix:
         return sp.csr_matrix((np.ones(int(pick.sum()), np.int32),
                               (seen_frame[pick], seen_superpoint[pick])),
-                             shape=(num_frames, num))
+                             shape=(num_frames, num_superpoints))
 
-    marked = sp.csr_matrix((num_frames, num), dtype=np.int32)
+    marked = sp.csr_matrix((num_frames, num_superpoints), dtype=np.int32)
     if len(a) == 0:
         return marked
-    continues = sp.csr_matrix((np.ones(len(a), np.int32), (b, a)), shape=(num, num))
+    continues = sp.csr_matrix((np.ones(len(a), np.int32), (b, a)),
+                              shape=(num_superpoints, num_superpoints))
     own, whole = frames_by_superpoint(~seen_whole), frames_by_superpoint(seen_whole)
     while True:
         reached = whole.multiply((own + marked) @ continues).tocsr()
@@ -730,18 +756,16 @@ def _continued_in_frame(vertices: np.ndarray, superpoints: np.ndarray, centres: 
         marked = reached
 
 
-def _continuations(vertices: np.ndarray, superpoints: np.ndarray, centres: np.ndarray,
-                   planes: np.ndarray, opened: np.ndarray, behind: np.ndarray,
-                   cell: float) -> np.ndarray:
+def _continuations(a: np.ndarray, b: np.ndarray, opened: np.ndarray,
+                   behind: np.ndarray) -> np.ndarray:
     """Bool per superpoint: those of ``behind`` (associated only while hidden whole) that
-    continue a surface seen in its own right: coplanar with a touching ``opened``
-    superpoint, or with a touching one marked so (flood fill). The wall behind a picture
-    goes on from the wall around it; the underside of a table top continues no seen
-    surface (the top is 2.5 cm above it). ``centres`` S x 3 and ``planes`` S x 4 (see
-    :func:`_superpoint_planes`) world metres; contacts as in completion (``cell`` m)."""
-    num = len(opened)
-    a, b = _coplanar_contacts(vertices, superpoints, centres, planes, behind, cell)
-    marked = np.zeros(num, dtype=bool)
+    continue a surface seen in its own right: a continues b for the pairs (``a``, ``b``) of
+    :func:`_coplanar_contacts`, and b is ``opened`` (seen in its own right somewhere) or
+    marked so (a flood fill). The wall behind a picture goes on from the wall around it;
+    the underside of a table top continues no seen surface (the top is 2.5 cm above it)."""
+    pick = behind[a]
+    a, b = a[pick], b[pick]
+    marked = np.zeros(len(opened), dtype=bool)
     while True:
         grown = marked.copy()
         grown[a[opened[b] | marked[b]]] = True
