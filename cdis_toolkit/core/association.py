@@ -27,10 +27,14 @@ every cell it covers in the image, however far apart its vertices lie. Without f
 the one with the nearest depth-tested vertex in the cell. Hidden vertices leave the
 footprint, and superpoints count as *seen* in a frame by the footprint after this rule. A
 superpoint hidden (nearly) whole in a frame, which would have fewer than
-``min_visible_vertices`` left, keeps all of them (the underside of a thin table top: the
-mask in front of it is its own object's), unless it continues a surface seen in its own
-right (:func:`_continuations`: the wall patch behind the middle of a door goes on from the
-wall around the door); then it is seen but associated with nothing.
+``min_visible_vertices``, or fewer than ``hidden_whole_share`` of its depth-tested vertices,
+left, keeps all of them (the underside of a thin table top: the mask in front of it is its
+own object's), unless (:func:`_hidden_whole_rules`) it faces the camera by its faces'
+winding (:func:`_facing_while_hidden`: another surface behind the occluder, not its back),
+continues a surface seen in its own right in that frame (:func:`_continued_in_frame`), or
+was only ever seen so and continues a surface seen in its own right anywhere
+(:func:`_continuations`: the wall patch behind the middle of a door goes on from the wall
+around the door); then it is seen there but associated with nothing.
 
 One numba pass over frames x vertices does projection, depth test and the footprint counts,
 superpoint by superpoint (with the occlusion, a second pass over the recorded vertices of
