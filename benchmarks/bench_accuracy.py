@@ -50,6 +50,7 @@ CONFIGURATIONS: dict[str, tuple[str, list[str]]] = {
                                "--param", "frame_continuation=false"]),
     "no-vote-consistency": ("paper, final vote by plain counts",
                             ["--param", "vote_consistency=0"]),
+    "no-margin": ("paper, scores without the vote margin", ["--param", "scoring=support"]),
     "no-consistent": ("paper, merged stage-3 sets unfiltered",
                       ["--param", "consistent_consolidation=false"]),
 }

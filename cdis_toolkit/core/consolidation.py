@@ -36,7 +36,8 @@ from cdis_toolkit.core.merging import (
     superpoint_sets,
 )
 
-__all__ = ["Consolidated", "consolidate", "honour_splits", "vote", "vote_strength"]
+__all__ = ["Consolidated", "best_other_counts", "consolidate", "honour_splits", "vote",
+           "vote_strength"]
 
 
 @dataclass(frozen=True)
@@ -199,8 +200,9 @@ def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndar
                         splits_total, removed)
 
 
-def _best_other_claims(counts: sp.csr_matrix, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """For each (row, col): the largest count in column ``col`` of any row but ``row``."""
+def best_other_counts(counts: sp.csr_matrix, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """For each (row, col): the largest count in column ``col`` of any row but ``row``
+    (int64; 0 where there is none)."""
     coo = counts.tocoo()
     order = np.lexsort((coo.row, -coo.data, coo.col))  # per column: largest first
     col, row, data = coo.col[order], coo.row[order], coo.data[order]
@@ -233,7 +235,7 @@ def honour_splits(instance_counts: sp.csr_matrix, removed: sp.csr_matrix,
     if counts.shape[0] == 0:
         return counts
     taken = np.asarray(counts[marked.row, marked.col]).ravel()
-    best_other = _best_other_claims(counts, marked.row, marked.col)
+    best_other = best_other_counts(counts, marked.row, marked.col)
     drop = (taken > 0) & (best_other > 0) & (best_other >= min_share * seen_frames[marked.col])
     if not drop.any():
         return counts

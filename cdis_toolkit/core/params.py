@@ -20,7 +20,7 @@ from cdis_toolkit.options import did_you_mean
 
 __all__ = ["AUTO_STRIDE_WIDTH", "PRESETS", "SCORINGS", "CdisParams", "preset"]
 
-SCORINGS = ("support", "agreement", "frames", "constant")
+SCORINGS = ("margin", "support", "agreement", "frames", "constant")
 """Instance confidence rules (see :mod:`cdis_toolkit.core.scoring`)."""
 
 AUTO_STRIDE_WIDTH = 160
@@ -125,7 +125,7 @@ class CdisParams:
     (0 = the plain count of Eq. 7; not in the paper, see docs/method.md)."""
     min_instance_vertices: int = 100
     """Instances with fewer vertices are dropped from the output."""
-    scoring: str = "support"
+    scoring: str = "margin"
     """Instance confidence rule, one of ``SCORINGS``."""
     # -- after the final vote --------------------------------------------------------------
     completion_cell: float = 0.05
@@ -248,6 +248,7 @@ PRESETS: dict[str, CdisParams] = {
         min_association_ratio=0.0,
         split_vote_share=0.0,
         vote_consistency=0.0,
+        scoring="support",
         consistent_consolidation=False,
         completion=False,
     ),

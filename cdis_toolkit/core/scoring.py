@@ -10,10 +10,15 @@ Two pieces of evidence are available for free after the final vote:
   track), the share that went to this instance, weighted by superpoint size. A clean
   instance has agreement near 1; a fragment that competes with other instances for its
   superpoints has a low one.
+- *margin*: over the instance's superpoints, weighted by size, its vote count less the
+  largest count of any other instance, as a share of its own (0 where another counts as
+  many): an instance that won its superpoints narrowly (a half of a split object, a wall
+  patch contested by the object in front) ranks below one that won them clearly.
 
-Rules (``CdisParams.scoring``): ``support`` = agreement x F / (F + ``_HALF_SUPPORT``), with
-F the frame count (default); ``agreement``; ``frames`` = F / (F + ``_HALF_SUPPORT``);
-``constant`` = 1 for all (the paper).
+Rules (``CdisParams.scoring``): ``margin`` = margin x agreement x F / (F +
+``_HALF_SUPPORT``), with F the frame count (default); ``support`` = agreement x F / (F +
+``_HALF_SUPPORT``); ``agreement``; ``frames`` = F / (F + ``_HALF_SUPPORT``); ``constant`` = 1
+for all (the paper).
 """
 
 from __future__ import annotations
@@ -28,12 +33,13 @@ _HALF_SUPPORT = 3.0
 
 def instance_scores(winner: np.ndarray, votes: np.ndarray, associations_per_superpoint: np.ndarray,
                     superpoint_sizes: np.ndarray, frames_per_instance: np.ndarray,
-                    rule: str) -> np.ndarray:
+                    rule: str, runner_up: np.ndarray | None = None) -> np.ndarray:
     """float32 confidence in [0, 1] per instance.
 
     ``winner`` int per superpoint (instance index, -1 = none), ``votes`` its vote count,
     ``associations_per_superpoint`` all associations of each superpoint, ``superpoint_sizes``
-    vertices per superpoint, ``frames_per_instance`` frames where each instance has a mask.
+    vertices per superpoint, ``frames_per_instance`` frames where each instance has a mask;
+    ``runner_up`` (rule ``margin``) the largest count of another instance per superpoint.
     """
     num = len(frames_per_instance)
     if rule == "constant":
@@ -52,4 +58,11 @@ def instance_scores(winner: np.ndarray, votes: np.ndarray, associations_per_supe
         return agreement.astype(np.float32)
     if rule == "support":
         return (agreement * support).astype(np.float32)
+    if rule == "margin":
+        if runner_up is None:
+            raise ValueError("scoring rule 'margin' needs the runner-up counts")
+        lead = np.clip((votes[chosen] - runner_up[chosen]) / np.maximum(votes[chosen], 1), 0, 1)
+        led = np.bincount(winner[chosen], weights=weight * lead, minlength=num)
+        margin = np.divide(led, total, out=np.zeros(num), where=total > 0)
+        return (margin * agreement * support).astype(np.float32)
     raise ValueError(f"unknown scoring rule {rule!r}")
