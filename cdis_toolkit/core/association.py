@@ -639,20 +639,25 @@ def _hidden_whole_rules(vertices: np.ndarray, superpoints: np.ndarray, centres: 
                         associated: tuple[np.ndarray, np.ndarray, np.ndarray],
                         seen: tuple[np.ndarray, np.ndarray, np.ndarray]
                         ) -> tuple[np.ndarray, np.ndarray | None]:
-    """Which associations (``associated``: frame, superpoint, made while hidden whole)
-    survive the rules on superpoints hidden whole, and the superpoints the continuation
-    rule marks (bool per superpoint, or None where none was associated only while hidden
-    whole). ``seen``: frame, superpoint and hidden-whole flag of every footprint seen;
-    ``opened``: bool per superpoint, seen somewhere with a footprint of its own."""
+    """Which associations survive the rules on superpoints hidden whole, and the
+    superpoints the continuation rule marks (bool per superpoint, or None where none was
+    associated only while hidden whole). ``associated``: frame, superpoint and hidden-whole
+    flag of every association; ``seen``: the same of every footprint seen; ``opened``: bool
+    per superpoint, seen somewhere with a footprint of its own."""
     frame, superpoint, hidden_whole = associated
     num = len(centres)
     behind = np.zeros(num, dtype=bool)  # associated only while hidden whole
     behind[superpoint] = True
     behind &= ~opened
-    candidate = np.zeros(num, dtype=bool)  # seen hidden whole somewhere
-    candidate[seen[1][seen[2]]] = True
-    a, b = _coplanar_contacts(vertices, superpoints, centres, planes, candidate,
-                              params.completion_cell)
+    a = b = np.zeros(0, dtype=np.int64)
+    if params.frame_continuation or behind.any():
+        # the contacts of every superpoint seen hidden whole somewhere (behind is among them)
+        among = behind
+        if params.frame_continuation:
+            among = np.zeros(num, dtype=bool)
+            among[seen[1][seen[2]]] = True
+        a, b = _coplanar_contacts(vertices, superpoints, centres, planes, among,
+                                  params.completion_cell)
     keep = np.ones(len(superpoint), dtype=bool)
     if params.frame_continuation:
         marked = _continued_in_frame(a, b, seen, len(poses), num)
