@@ -32,29 +32,31 @@ sys.path.insert(0, str(Path(__file__).parent))
 from bench_core import split_by_voxels  # noqa: E402
 
 CONFIGURATIONS: dict[str, tuple[str, list[str]]] = {
-    "paper": ("paper", []),
+    "tuned": ("tuned (the default preset)", []),
+    "paper": ("paper", ["--preset", "paper"]),
     "released": ("released", ["--preset", "released"]),
     "ablation": ("--no-tracking --no-consolidation", ["--no-tracking", "--no-consolidation"]),
     "no-tracking": ("--no-tracking", ["--no-tracking"]),
     "no-merging": ("--no-merging", ["--no-merging"]),
     "no-consolidation": ("--no-consolidation", ["--no-consolidation"]),
-    "no-additions": ("paper, completion and split vote off",
+    "no-additions": ("tuned, completion and split vote off",
                      ["--param", "completion=false", "--param", "split_vote_share=0"]),
-    "no-occlusion": ("paper, mesh occlusion off", ["--param", "occlusion_tolerance=0"]),
-    "no-faces": ("paper, completion by distance", ["--param", "completion_faces=false"]),
-    "no-drawn": ("paper, occluders by their vertices", ["--param", "occlusion_faces=false"]),
-    "no-oriented": ("paper, hidden-whole surfaces keep the front mask facing the camera too",
+    "no-occlusion": ("tuned, mesh occlusion off", ["--param", "occlusion_tolerance=0"]),
+    "no-faces": ("tuned, completion by distance", ["--param", "completion_faces=false"]),
+    "no-drawn": ("tuned, occluders by their vertices", ["--param", "occlusion_faces=false"]),
+    "no-oriented": ("tuned, hidden-whole surfaces keep the front mask facing the camera too",
                     ["--param", "hidden_whole_oriented=false"]),
-    "no-frame-continuation": ("paper, hidden whole by count, no per-frame continuation",
+    "no-frame-continuation": ("tuned, hidden whole by count, no per-frame continuation",
                               ["--param", "hidden_whole_share=0",
                                "--param", "frame_continuation=false"]),
-    "no-vote-consistency": ("paper, final vote by plain counts",
+    "no-vote-consistency": ("tuned, final vote by plain counts",
                             ["--param", "vote_consistency=0"]),
-    "no-margin": ("paper, scores without the vote margin", ["--param", "scoring=support"]),
-    "no-consistent": ("paper, merged stage-3 sets unfiltered",
+    "no-margin": ("tuned, scores without the vote margin", ["--param", "scoring=support"]),
+    "no-consistent": ("tuned, merged stage-3 sets unfiltered",
                       ["--param", "consistent_consolidation=false"]),
 }
-"""Key: (row label, ``cdis segment`` flags)."""
+"""Key: (row label, ``cdis segment`` flags); the ablations switch one thing off in the
+default preset (``tuned``)."""
 
 
 def cdis(*args: str) -> str:

@@ -44,7 +44,7 @@ import numpy as np
 
 from cdis_toolkit import __version__
 from cdis_toolkit.atomic import write_text
-from cdis_toolkit.core.params import CdisParams, preset
+from cdis_toolkit.core.params import DEFAULT_PRESET, CdisParams, preset
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.hookspecs import SceneContext
 from cdis_toolkit.masks import (
@@ -96,8 +96,8 @@ class SegmentConfig:
     mask_options: Mapping[str, str] = field(default_factory=dict)
     superpoints: str = "felzenszwalb"
     superpoint_options: Mapping[str, str] = field(default_factory=dict)
-    preset: str = "paper"
-    params: CdisParams = field(default_factory=lambda: preset("paper"))
+    preset: str = DEFAULT_PRESET
+    params: CdisParams = field(default_factory=lambda: preset(DEFAULT_PRESET))
     preview: bool = True
 
     def to_dict(self) -> dict[str, Any]:

@@ -35,8 +35,8 @@ def test_segment_writes_the_prediction_and_run_record(tiny_scene: Path, tmp_path
     assert (out / f"{scene.name}.txt").is_file() and (out / "instances.ply").is_file()
     assert len(list((out / "pred_mask").glob("*.txt"))) == prediction.num_instances > 0
     record = json.loads((out / "run.json").read_text())
-    assert record["format"] == "cdis-run/1" and record["preset"] == "paper"
-    assert record["params"]["tau_iou2d"] == 0.8
+    assert record["format"] == "cdis-run/1" and record["preset"] == "tuned"
+    assert record["params"]["tau_iou2d"] == 0.5 and record["params"]["tau_iomin3d"] == 0.65
     assert set(record["timings"]["core"]) >= {"tracking", "association", "merging",
                                               "consolidation", "total"}
     assert record["counts"]["frames"] == len(scene.frames)

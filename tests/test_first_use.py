@@ -179,9 +179,12 @@ def test_segment_help_lists_parameters_defaults_and_presets() -> None:
     for name, value in CdisParams().to_dict().items():
         assert f"{name}={value}" in text, name
     assert "paper: the values of the CDIS paper" in text and "released: the values" in text
-    released, paper = PRESETS["released"].to_dict(), PRESETS["paper"].to_dict()
-    for name in (n for n in released if released[n] != paper[n]):
-        assert f"{name}={released[name]}" in text, name
+    assert "[default: tuned]" in text and "tuned: the paper's" in text
+    paper = PRESETS["paper"].to_dict()
+    for other in ("released", "tuned"):
+        values = PRESETS[other].to_dict()
+        for name in (n for n in values if values[n] != paper[n]):
+            assert f"{name}={values[name]}" in text, (other, name)
 
 
 def test_demo_output_folder_is_ignored_by_git() -> None:

@@ -45,8 +45,13 @@ def preset_help() -> str:
     from cdis_toolkit.core.params import PRESETS
 
     paper = PRESETS["paper"].to_dict()
-    changed = ", ".join(f"{name}={value}" for name, value in PRESETS["released"].to_dict().items()
-                        if value != paper[name])
+
+    def changed(name: str) -> str:
+        return ", ".join(f"{key}={value}" for key, value in PRESETS[name].to_dict().items()
+                         if value != paper[key])
+
     return ("Parameter set of the core. paper: the values of the CDIS paper (q_max 5, "
-            "tau_IoU2D 0.8, tau_IoU3D 0.6, tau_IoMin3D 0.8, tau_co 0.5). released: the values "
-            f"of the authors' released code, which differ in {changed}.")
+            "tau_IoU2D 0.8, tau_IoU3D 0.6, tau_IoMin3D 0.8, tau_co 0.5). tuned: the paper's, "
+            f"with the thresholds settled on the synthetic tuning seeds: {changed('tuned')}. "
+            "released: the values of the authors' released code, which differ in "
+            f"{changed('released')}.")

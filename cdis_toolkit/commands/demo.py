@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from cdis_toolkit.commands.evaluate import format_result
+from cdis_toolkit.core.params import DEFAULT_PRESET
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.evaluation import get_protocol
 from cdis_toolkit.registry import get_registry
@@ -26,7 +27,8 @@ if TYPE_CHECKING:
     from cdis_toolkit.evaluation import EvaluationResult
     from cdis_toolkit.scene import Scene
 
-MASKS, SUPERPOINTS, PROTOCOL, PARAMS = "rgbd-graph", "felzenszwalb", "scannet200", "paper"
+MASKS, SUPERPOINTS, PROTOCOL = "rgbd-graph", "felzenszwalb", "scannet200"
+PARAMS = DEFAULT_PRESET
 NOISE = 1
 """Error level of the generator's imitated 2D segmenter. The demo computes its own masks
 with ``rgbd-graph``; the generator's are what ``--masks precomputed`` uses on the scene."""

@@ -16,7 +16,7 @@ import click
 
 from cdis_toolkit.commands.common import option_flag, param_help, preset_help, verbosity
 from cdis_toolkit.commands.executor_options import ExecutorChoice, executor_options, report
-from cdis_toolkit.core.params import PRESETS
+from cdis_toolkit.core.params import DEFAULT_PRESET, PRESETS
 from cdis_toolkit.options import split_pairs
 from cdis_toolkit.progress import Progress
 
@@ -36,7 +36,7 @@ __all__ = ["segment"]
 @click.option("--out", "-o", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Output folder (prediction, run.json, caches); for a DATASET one "
                    "sub-folder per scene plus failures.json.")
-@click.option("--preset", "preset_name", default="paper", show_default=True,
+@click.option("--preset", "preset_name", default=DEFAULT_PRESET, show_default=True,
               type=click.Choice(list(PRESETS)), help=preset_help())
 @option_flag("--param", "param_pairs", param_help())
 @option_flag("--option", "options", "Mask provider option key=value (repeatable).")

@@ -28,7 +28,7 @@ if not os.environ.get("NUMBA_THREADING_LAYER") and not os.environ.get(
     else:
         os.environ["NUMBA_THREADING_LAYER_PRIORITY"] = "omp workqueue tbb"
 
-from cdis_toolkit.core.params import PRESETS, CdisParams, preset
+from cdis_toolkit.core.params import DEFAULT_PRESET, PRESETS, CdisParams, preset
 
 if TYPE_CHECKING:
     from cdis_toolkit.core.pipeline import STAGES, CoreResult, segment_scene
@@ -43,4 +43,4 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["PRESETS", "STAGES", "CdisParams", "CoreResult", "preset", "segment_scene"]
+__all__ = ["DEFAULT_PRESET", "PRESETS", "STAGES", "CdisParams", "CoreResult", "preset", "segment_scene"]

@@ -3,7 +3,9 @@
 ``CdisParams()`` holds the values of the paper (q_max 5, tau_IoU2D 0.8, tau_IoU3D 0.6,
 tau_IoMin3D 0.8, tau_co 0.5); the thresholds the paper does not state get the values
 documented on each field (see ``docs/method.md``). ``PRESETS["released"]`` holds the values
-of the authors' released code. Every stage can be switched off for ablations.
+of the authors' released code; ``PRESETS["tuned"]``, the default of the commands
+(:data:`DEFAULT_PRESET`), is the paper's with the thresholds settled on the synthetic
+tuning seeds. Every stage can be switched off for ablations.
 
 Units: metres for tolerances, pixels of the depth resolution for areas, vertices for sizes,
 frames for supports; shares and thresholds are fractions in [0, 1].
@@ -18,7 +20,7 @@ from typing import Any
 from cdis_toolkit.errors import InputError
 from cdis_toolkit.options import did_you_mean
 
-__all__ = ["AUTO_STRIDE_WIDTH", "PRESETS", "SCORINGS", "CdisParams", "preset"]
+__all__ = ["AUTO_STRIDE_WIDTH", "DEFAULT_PRESET", "PRESETS", "SCORINGS", "CdisParams", "preset"]
 
 SCORINGS = ("margin", "support", "agreement", "frames", "constant")
 """Instance confidence rules (see :mod:`cdis_toolkit.core.scoring`)."""
@@ -232,6 +234,11 @@ def _convert(name: str, kind: type, value: Any) -> Any:
 
 PRESETS: dict[str, CdisParams] = {
     "paper": CdisParams(),
+    # Where tuned departs from the paper (docs/method.md, "Parameters"): a noisy segmenter's
+    # masks of one object overlap by less than IoU 0.8 from frame to frame (a small object's
+    # mask eroded in one frame, dilated in the next), and the partial views of a large
+    # object, seen at different times, share less than IoMin 0.8 of their superpoints.
+    "tuned": CdisParams(tau_iou2d=0.5, tau_iomin3d=0.65),
     "released": CdisParams(
         queue_size=4,
         tau_iou2d=0.75,
@@ -253,7 +260,11 @@ PRESETS: dict[str, CdisParams] = {
         completion=False,
     ),
 }
-"""Named parameter sets: ``paper`` (the publication) and ``released`` (the authors' code)."""
+"""Named parameter sets: ``paper`` (the publication), ``tuned`` (the paper's, with
+tau_IoU2D and tau_IoMin3D settled on the tuning seeds) and ``released`` (the authors' code)."""
+
+DEFAULT_PRESET = "tuned"
+"""The preset the commands use unless ``--preset`` says otherwise."""
 
 
 def preset(name: str) -> CdisParams:
