@@ -52,6 +52,7 @@ CONFIGURATIONS: dict[str, tuple[str, list[str]]] = {
     "no-vote-consistency": ("tuned, final vote by plain counts",
                             ["--param", "vote_consistency=0"]),
     "no-margin": ("tuned, scores without the vote margin", ["--param", "scoring=support"]),
+    "defer": ("tuned, doubtful stage-3 merges deferred", ["--param", "defer_share=0.5"]),
     "no-consistent": ("tuned, merged stage-3 sets unfiltered",
                       ["--param", "consistent_consolidation=false"]),
 }

@@ -147,14 +147,9 @@ def test_a_broken_scene_fails_alone_and_is_retried_by_the_next_run(
     assert got["prediction.npz"] == expected["prediction.npz"]
 
 
-@pytest.mark.slow
-def test_a_run_killed_in_a_scene_resumes_to_identical_outputs(
-        dataset: Path, reference: Path, tmp_path: Path,
-        capsys: pytest.CaptureFixture[str]) -> None:
+def _kill_in_a_scene(command: list[str], out: Path) -> None:
+    """Start ``command`` and SIGKILL it once one scene is done and another is being built."""
     psutil = pytest.importorskip("psutil")
-    out = tmp_path / "out"
-    command = [sys.executable, "-m", "cdis_toolkit.cli", *SEGMENT, str(dataset), "--out",
-               str(out), "--jobs", "2"]
     run = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     workers: list = []
     deadline = time.monotonic() + 120
@@ -172,6 +167,21 @@ def test_a_run_killed_in_a_scene_resumes_to_identical_outputs(
     assert run.returncode == -signal.SIGKILL, "the run ended before it could be killed"
     gone, alive = psutil.wait_procs(workers, timeout=10)
     assert not alive, "worker processes outlived the killed run"
+
+
+@pytest.mark.slow
+def test_a_run_killed_in_a_scene_resumes_to_identical_outputs(
+        dataset: Path, reference: Path, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    for attempt in range(3):
+        # the scene being built may be renamed into place between the check and the kill
+        # (more likely on a loaded machine): then try again from an empty folder
+        out = tmp_path / f"out{attempt}"
+        command = [sys.executable, "-m", "cdis_toolkit.cli", *SEGMENT, str(dataset), "--out",
+                   str(out), "--jobs", "2"]
+        _kill_in_a_scene(command, out)
+        if list(out.glob(".*.run-*.tmp")):
+            break
     assert list(out.glob(".*.run-*.tmp")), "the kill left no partial scene to clean up"
     assert len(list(out.glob("*/done.json"))) < 4
 

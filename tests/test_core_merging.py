@@ -126,6 +126,30 @@ def test_consolidation_repeats_until_no_pair_overlaps() -> None:
     assert result.counts.shape[0] == 1 and result.merges == 2 and result.rounds == 2
 
 
+def test_a_doubtful_merge_waits_until_the_wall_is_gathered() -> None:
+    # Two identities of one wall (frames 0-9 and 10-19, sharing superpoints 0-1 of sets of
+    # 3: IoMin 0.67, CO 0) and a poster (superpoint 3, frames 6-13) inside the first one's
+    # set: CO 4 / 8 = 0.5, under tau_co. In IoMin order the poster merges into the first
+    # wall identity, and the wall then takes it in; deferred, the wall is gathered first and
+    # the poster, now seen beside it in all its frames, is split off.
+    counts, presence = _matrices([(list(range(0, 10)), [0, 1, 3]),
+                                  (list(range(10, 20)), [0, 1, 2]),
+                                  (list(range(6, 14)), [3])], frames=20)
+    by_iomin = consolidate(counts, presence, WEIGHTS, 0.6, 0.5, 1)
+    deferred = consolidate(counts, presence, WEIGHTS, 0.6, 0.5, 1, defer_share=0.5)
+    assert by_iomin.counts.shape[0] == 1 and by_iomin.merges == 2
+    assert deferred.counts.shape[0] == 2 and (deferred.merges, deferred.splits) == (1, 1)
+    np.testing.assert_array_equal(deferred.instance_of_identity, [0, 0, 1])
+    sets = deferred.counts.toarray() > 0
+    np.testing.assert_array_equal(np.flatnonzero(sets[0]), [0, 1, 2])
+    np.testing.assert_array_equal(np.flatnonzero(sets[1]), [3])
+    # a doubtful merge alone is not held back forever
+    alone = consolidate(*_matrices([(list(range(0, 10)), [0, 1, 3]),
+                                    (list(range(6, 14)), [3])], frames=20),
+                        WEIGHTS, 0.6, 0.5, 1, defer_share=0.5)
+    assert alone.counts.shape[0] == 1 and alone.merges == 1
+
+
 def test_final_vote_takes_the_most_frequent_instance() -> None:
     track_counts = sp.csr_matrix(np.array([[3, 1, 2, 0, 1],
                                            [1, 4, 1, 0, 0],

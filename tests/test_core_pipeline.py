@@ -160,13 +160,13 @@ def test_presets_hold_the_paper_and_released_values() -> None:
         preset("papr")
 
 
-def test_the_tuned_preset_is_the_paper_with_two_thresholds_settled() -> None:
+def test_the_tuned_preset_is_the_paper_with_three_thresholds_settled() -> None:
     from cdis_toolkit.core import DEFAULT_PRESET
 
     paper, tuned = PRESETS["paper"].to_dict(), PRESETS["tuned"].to_dict()
     assert DEFAULT_PRESET == "tuned"
     assert {name: value for name, value in tuned.items() if value != paper[name]} == {
-        "tau_iou2d": 0.5, "tau_iomin3d": 0.65}
+        "tau_iou2d": 0.5, "tau_iomin3d": 0.65, "tau_co": 0.4}
 
 
 def test_automatic_pixel_stride_follows_the_resolution() -> None:

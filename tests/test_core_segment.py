@@ -37,6 +37,7 @@ def test_segment_writes_the_prediction_and_run_record(tiny_scene: Path, tmp_path
     record = json.loads((out / "run.json").read_text())
     assert record["format"] == "cdis-run/1" and record["preset"] == "tuned"
     assert record["params"]["tau_iou2d"] == 0.5 and record["params"]["tau_iomin3d"] == 0.65
+    assert record["params"]["tau_co"] == 0.4
     assert set(record["timings"]["core"]) >= {"tracking", "association", "merging",
                                               "consolidation", "total"}
     assert record["counts"]["frames"] == len(scene.frames)

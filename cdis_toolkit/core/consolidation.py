@@ -17,7 +17,12 @@ most often across all frames (Eq. 7); ties go to the lower instance.
 Order (a choice the paper leaves open): each round takes the qualifying pairs by IoMin
 descending (then by index) and acts on a pair only when neither instance was changed
 earlier in the round; the others wait for the next round, which sees the updated sets.
-Each round merges (fewer instances) or shrinks sets, so the loop ends.
+With ``defer_share`` s > 0, a merge whose CO lies in (s x tau_co, tau_co] (seen side by
+side fairly often, yet under the threshold) also waits while any other pair qualifies: the
+clear merges and the splits first change the sets and frames it is judged on (a wall
+gathered from the identities of its stretches of frames co-occurs with the poster on it
+more than any one of them). Each round merges (fewer instances) or shrinks sets, so the
+loop ends.
 """
 
 from __future__ import annotations
@@ -68,8 +73,10 @@ def _rowwise_dot(a: sp.csr_matrix, b: sp.csr_matrix, x: np.ndarray, y: np.ndarra
 
 
 def _round(sets: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndarray, tau_iomin: float,
-           tau_co: float) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
-    """One round: the merges (x, y) and splits (larger, other) to apply."""
+           tau_co: float, defer_share: float = 0.0
+           ) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+    """One round: the merges (x, y) and splits (larger, other) to apply; merges with CO in
+    (``defer_share`` x tau_co, tau_co] wait while another pair qualifies."""
     size = set_sizes(sets, weights)
     x, y, shared = overlapping_pairs(sets, weights)
     iomin = shared / np.maximum(np.minimum(size[x], size[y]), 1)
@@ -82,6 +89,10 @@ def _round(sets: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndarray, ta
     frames = np.asarray(presence.sum(axis=1)).ravel().astype(np.int64)
     together = _rowwise_dot(presence, presence, x, y)
     co = together / np.maximum(np.minimum(frames[x], frames[y]), 1)
+    if defer_share > 0:
+        doubtful = (co <= tau_co) & (co > defer_share * tau_co)
+        if not doubtful.all():
+            x, y, co = x[~doubtful], y[~doubtful], co[~doubtful]
     touched = np.zeros(sets.shape[0], dtype=bool)
     merges: list[tuple[int, int]] = []
     splits: list[tuple[int, int]] = []
@@ -148,7 +159,7 @@ def _merged_consistent(filtered: sp.csr_matrix, counts: sp.csr_matrix, presence:
 def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndarray,
                 tau_iomin3d: float, tau_co: float, min_support: int,
                 seen: tuple[np.ndarray, np.ndarray] | None = None,
-                min_ratio: float = 0.0) -> Consolidated:
+                min_ratio: float = 0.0, defer_share: float = 0.0) -> Consolidated:
     """Stage 3 over instances with association ``counts`` and frame ``presence``;
     ``weights`` vertices per superpoint (set sizes count vertices, as in stage 2).
 
@@ -159,6 +170,7 @@ def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndar
     frames) does not carry that identity's stray claims in its set. The rule is applied to
     the input once, then to each merged instance's summed ``counts`` (the others keep
     their frames, and a split only removes entries, so their sets stay consistent).
+    ``defer_share`` > 0: doubtful merges wait for the clear ones (module docstring).
     """
     counts = counts.tocsr()
     presence = presence.tocsr()
@@ -172,7 +184,7 @@ def consolidate(counts: sp.csr_matrix, presence: sp.csr_matrix, weights: np.ndar
     filtered = counts if rule is None else consistent_counts(counts, presence, *rule, min_ratio)
     while True:
         sets = superpoint_sets(filtered, min_support)
-        merges, splits = _round(sets, presence, weights, tau_iomin3d, tau_co)
+        merges, splits = _round(sets, presence, weights, tau_iomin3d, tau_co, defer_share)
         if not merges and not splits:
             break
         rounds += 1

@@ -113,6 +113,10 @@ class CdisParams:
     """Instance pairs whose superpoint IoMin exceeds this are consolidated."""
     tau_co: float = 0.5
     """Temporal co-occurrence above this: two objects (split); otherwise one (merge)."""
+    defer_share: float = 0.0
+    """Stage 3 order: a merge whose co-occurrence lies above this share of ``tau_co`` (seen
+    side by side fairly often) waits while any other pair qualifies (0 = off: pairs by IoMin
+    alone; an order the paper leaves open, see docs/method.md)."""
     consistent_consolidation: bool = True
     """Stage 3: the sets of merged instances keep the consistency rule of
     ``min_association_ratio`` (not in the paper; see docs/method.md; nothing to keep when
@@ -154,7 +158,7 @@ class CdisParams:
                 raise InputError(f"parameter {name} must not be negative, not {getattr(self, name)}")
         for name in ("tau_iou2d", "tau_iou3d", "tau_iomin3d", "tau_co", "association_share",
                      "min_association_ratio", "split_vote_share", "hidden_whole_share",
-                     "border_max_share", "border_margin"):
+                     "defer_share", "border_max_share", "border_margin"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise InputError(f"parameter {name} must lie in [0, 1], not {value}")
@@ -236,9 +240,10 @@ PRESETS: dict[str, CdisParams] = {
     "paper": CdisParams(),
     # Where tuned departs from the paper (docs/method.md, "Parameters"): a noisy segmenter's
     # masks of one object overlap by less than IoU 0.8 from frame to frame (a small object's
-    # mask eroded in one frame, dilated in the next), and the partial views of a large
-    # object, seen at different times, share less than IoMin 0.8 of their superpoints.
-    "tuned": CdisParams(tau_iou2d=0.5, tau_iomin3d=0.65),
+    # mask eroded in one frame, dilated in the next); the partial views of a large object,
+    # seen at different times, share less than IoMin 0.8 of their superpoints; and two
+    # objects the segmenter often joins are seen apart in fewer than half of their frames.
+    "tuned": CdisParams(tau_iou2d=0.5, tau_iomin3d=0.65, tau_co=0.4),
     "released": CdisParams(
         queue_size=4,
         tau_iou2d=0.75,
@@ -261,7 +266,8 @@ PRESETS: dict[str, CdisParams] = {
     ),
 }
 """Named parameter sets: ``paper`` (the publication), ``tuned`` (the paper's, with
-tau_IoU2D and tau_IoMin3D settled on the tuning seeds) and ``released`` (the authors' code)."""
+tau_IoU2D, tau_IoMin3D and tau_co settled on the tuning seeds) and ``released`` (the
+authors' code)."""
 
 DEFAULT_PRESET = "tuned"
 """The preset the commands use unless ``--preset`` says otherwise."""

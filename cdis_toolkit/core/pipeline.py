@@ -371,7 +371,7 @@ def segment_scene(depths: np.ndarray | Sequence[np.ndarray], poses: np.ndarray,
                              params.tau_co, params.min_supporting_frames,
                              (evidence.seen_frame, evidence.seen_superpoint),
                              params.min_association_ratio if params.consistent_consolidation
-                             else 0.0)
+                             else 0.0, params.defer_share)
     else:
         result = Consolidated(identity_counts, identity_presence,
                               np.arange(identity_counts.shape[0], dtype=np.int64), 0, 0, 0)
