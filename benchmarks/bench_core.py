@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/bench_core.py [--scene DIR] [--seed 1] [--noise 1] [--repeats 3]
-                                    [--preset paper] [--param KEY=VALUE] [--threads N]
+                                    [--preset tuned] [--param KEY=VALUE] [--threads N]
 
 The scene is the synthetic ``scannet`` preset (300 frames at 640x480, a room mesh of about
 150k vertices, 20-40 objects), generated into ``--scene`` (default: a folder under the
@@ -119,13 +119,15 @@ def load_inputs(scene_dir: Path, voxel: float) -> dict:
 
 
 def main() -> None:
+    from cdis_toolkit.core.params import DEFAULT_PRESET
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scene", type=Path,
                         default=Path(tempfile.gettempdir()) / "cdis-bench-core-scannet")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--noise", type=int, default=1, choices=(0, 1, 2))
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--preset", default="paper")
+    parser.add_argument("--preset", default=DEFAULT_PRESET)
     parser.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                         help="core parameter override (repeatable), e.g. pixel_stride=2")
     parser.add_argument("--superpoint-voxel", type=float, default=0.2,

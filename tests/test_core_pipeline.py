@@ -169,6 +169,23 @@ def test_the_tuned_preset_is_the_paper_with_three_thresholds_settled() -> None:
         "tau_iou2d": 0.5, "tau_iomin3d": 0.65, "tau_co": 0.4}
 
 
+def test_stage_3_receives_the_deferral_share(scene: dict[str, np.ndarray],
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    import cdis_toolkit.core.pipeline as pipeline
+
+    seen: list[float] = []
+    original = pipeline.consolidate
+
+    def spy(*args, **kwargs):  # type: ignore[no-untyped-def]
+        seen.append(args[-1])
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(pipeline, "consolidate", spy)
+    _run(scene, SMALL.with_overrides(defer_share=0.5))
+    _run(scene, SMALL)
+    assert seen == [0.5, 0.0]
+
+
 def test_automatic_pixel_stride_follows_the_resolution() -> None:
     auto = CdisParams()
     assert (auto.stride_for(640), auto.stride_for(320), auto.stride_for(100)) == (4, 2, 1)

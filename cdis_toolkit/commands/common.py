@@ -32,16 +32,17 @@ def verbosity() -> int:
 
 
 def param_help() -> str:
-    """Help of ``--param``: every core parameter with its ``paper`` default."""
+    """Help of ``--param``: every core parameter with its value in the ``paper`` preset."""
     from cdis_toolkit.core.params import CdisParams
 
     names = ", ".join(f"{name}={value}" for name, value in CdisParams().to_dict().items())
     return ("Override a core parameter of the preset (repeatable), e.g. tau_co=0.3. Names "
-            f"and paper defaults: {names}. Their meaning: docs/method.md.")
+            f"and their values in the paper preset: {names} (--preset says where the others "
+            "differ). Their meaning: docs/method.md.")
 
 
 def preset_help() -> str:
-    """Help of ``--preset``: what the two parameter sets are and how they differ."""
+    """Help of ``--preset``: what the parameter sets are and how they differ."""
     from cdis_toolkit.core.params import PRESETS
 
     paper = PRESETS["paper"].to_dict()

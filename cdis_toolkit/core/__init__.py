@@ -2,7 +2,8 @@
 
 Pure functions over arrays (no I/O, no plugins, deterministic):
 
-- :mod:`~cdis_toolkit.core.params` — :class:`CdisParams` and the presets ``paper``/``released``;
+- :mod:`~cdis_toolkit.core.params` — :class:`CdisParams` and the presets ``paper``,
+  ``tuned`` (the commands' default) and ``released``;
 - :mod:`~cdis_toolkit.core.labels` — which masks of a frame take part;
 - :mod:`~cdis_toolkit.core.tracking` — stage 1, 2D instance tracking by backward warping;
 - :mod:`~cdis_toolkit.core.association` — superpoint visibility and A_t(s);
