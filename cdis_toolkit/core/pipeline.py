@@ -246,8 +246,10 @@ def _instances(evidence: _Evidence, identity: np.ndarray, result: Consolidated,
     superpoint_instances = np.full(len(sizes), -1, dtype=np.int64)
     superpoint_instances[chosen] = new_index[winner[chosen]]
     frames_per_candidate = np.asarray(result.presence.sum(axis=1)).ravel()
-    runner_up = np.zeros(len(sizes), dtype=np.int64)
-    runner_up[chosen] = best_other_counts(claims, winner[chosen], np.flatnonzero(chosen))
+    runner_up = None
+    if params.scoring == "margin":  # a sort of all claims: only the margin rule reads it
+        runner_up = np.zeros(len(sizes), dtype=np.int64)
+        runner_up[chosen] = best_other_counts(claims, winner[chosen], np.flatnonzero(chosen))
     scores = instance_scores(winner, votes, evidence.associations_per_superpoint, sizes,
                              frames_per_candidate, params.scoring, runner_up)[keep]
     instance_ids = superpoint_instances[segment].astype(np.int32)
